@@ -1,0 +1,148 @@
+"""The one render configuration, with the CS184 binary's command line as its text form.
+
+`Config.parse("-s 64 -l 4 -m 5 -r 480 360")` reads the flags the CS184 binary takes (plus
+ours: `--rr P` Russian-roulette termination probability, `--seed N`); `str(config)` writes
+them back, so a config round-trips through the command line a student would type.
+
+Flags (binary defaults in brackets): -s samples per pixel [1], -l samples per area light
+[1], -m max ray depth [1], -t threads [1 in the binary; here all cores], -r W H [480 360
+here], -H hemisphere sampling for direct light, -a BATCH TOL adaptive sampling, -o 0|1
+accumulate bounces [1].  The binary always runs adaptive sampling once Part 5 is written
+(defaults 32, 0.05); here it is off unless -a is given, so fixed-spp configs stay fixed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+from dataclasses import asdict, dataclass, replace
+
+from renderer.errors import UserError
+
+
+@dataclass(frozen=True)
+class Config:
+    spp: int = 1
+    light_samples: int = 1
+    max_depth: int = 1
+    accumulate: bool = True
+    roulette: float = 0.0  # termination probability; 0 = no roulette
+    hemisphere: bool = False
+    adaptive_batch: int = 0  # 0 = adaptive sampling off
+    adaptive_tol: float = 0.05
+    width: int = 480
+    height: int = 360
+    seed: int = 0
+    threads: int = 0  # 0 = all cores; never changes the image
+
+    @property
+    def adaptive(self) -> bool:
+        return self.adaptive_batch > 0
+
+    def with_(self, **changes) -> Config:
+        return replace(self, **changes)
+
+    def args(self, *, with_threads: bool = False) -> list[str]:
+        """The CS184-style flags for this config (only non-default extras)."""
+        out = ["-s", str(self.spp), "-l", str(self.light_samples), "-m", str(self.max_depth)]
+        if self.hemisphere:
+            out.append("-H")
+        if self.adaptive:
+            out += ["-a", str(self.adaptive_batch), repr(self.adaptive_tol)]
+        if not self.accumulate:
+            out += ["-o", "0"]
+        if self.roulette:
+            out += ["--rr", repr(self.roulette)]
+        out += ["-r", str(self.width), str(self.height)]
+        if self.seed:
+            out += ["--seed", str(self.seed)]
+        if with_threads and self.threads:
+            out += ["-t", str(self.threads)]
+        return out
+
+    def __str__(self) -> str:
+        return shlex.join(self.args())
+
+    def key(self) -> dict:
+        """Everything that changes the expected image or its noise (not threads)."""
+        d = asdict(self)
+        d.pop("threads")
+        return d
+
+    @classmethod
+    def parse(cls, text: str | list[str], base: Config | None = None) -> Config:
+        """Read CS184 flags; unknown flags or bad values raise UserError."""
+        argv = shlex.split(text) if isinstance(text, str) else list(text)
+        parser = _ArgParser(add_help=False)
+        add_flags(parser)
+        ns, rest = parser.parse_known_args(argv)
+        if rest:
+            raise UserError(f"unknown option(s) {' '.join(rest)!r}", where="config")
+        return from_namespace(ns, base)
+
+
+class _ArgParser(argparse.ArgumentParser):
+    def error(self, message: str):  # argparse would print usage and exit(2)
+        raise UserError(message, where="command line")
+
+
+def _positive(kind):
+    def conv(s: str):
+        v = kind(s)
+        if not v > 0:
+            raise argparse.ArgumentTypeError(f"must be > 0, got {s}")
+        return v
+    return conv
+
+
+def add_flags(parser: argparse.ArgumentParser) -> None:
+    """The CS184 binary's render flags; shared by Config.parse and the CLIs."""
+    parser.add_argument("-s", dest="spp", type=_positive(int), help="camera rays per pixel")
+    parser.add_argument("-l", dest="light_samples", type=_positive(int),
+                        help="samples per area light")
+    parser.add_argument("-m", dest="max_depth", type=int, help="maximum ray depth")
+    parser.add_argument("-t", dest="threads", type=_positive(int), help="render threads")
+    parser.add_argument("-r", dest="size", type=_positive(int), nargs=2,
+                        metavar=("W", "H"), help="output width and height")
+    parser.add_argument("-H", dest="hemisphere", action="store_true", default=None,
+                        help="uniform hemisphere sampling for direct light")
+    parser.add_argument("-a", dest="adaptive", nargs=2, metavar=("BATCH", "TOL"),
+                        help="adaptive sampling: samples per batch, max tolerance")
+    parser.add_argument("-o", dest="accumulate", type=int, choices=(0, 1),
+                        help="1: accumulate all bounces, 0: only bounce m")
+    parser.add_argument("--rr", dest="roulette", type=float,
+                        help="Russian-roulette termination probability (0 = off)")
+    parser.add_argument("--seed", dest="seed", type=int, help="random seed")
+
+
+def from_namespace(ns: argparse.Namespace, base: Config | None = None) -> Config:
+    """Turn parsed flags into a Config, starting from `base` (default Config())."""
+    cfg = base or Config()
+    changes = {}
+    for name in ("spp", "light_samples", "max_depth", "threads", "roulette", "seed"):
+        v = getattr(ns, name, None)
+        if v is not None:
+            changes[name] = v
+    if getattr(ns, "size", None):
+        changes["width"], changes["height"] = ns.size
+    if getattr(ns, "hemisphere", None):
+        changes["hemisphere"] = True
+    if getattr(ns, "accumulate", None) is not None:
+        changes["accumulate"] = bool(ns.accumulate)
+    if getattr(ns, "adaptive", None):
+        try:
+            batch, tol = int(ns.adaptive[0]), float(ns.adaptive[1])
+        except ValueError:
+            raise UserError(f"-a takes BATCH TOL (an integer and a number), got "
+                            f"{' '.join(ns.adaptive)!r}", where="command line") from None
+        if batch <= 0 or not tol > 0:
+            raise UserError("-a BATCH TOL must both be > 0", where="command line")
+        changes["adaptive_batch"], changes["adaptive_tol"] = batch, tol
+    cfg = replace(cfg, **changes)
+    if cfg.max_depth < 0:
+        raise UserError(f"-m must be >= 0, got {cfg.max_depth}", where="command line")
+    if not 0.0 <= cfg.roulette < 1.0:
+        raise UserError(f"--rr must be in [0, 1), got {cfg.roulette}", where="command line")
+    if cfg.width * cfg.height > 1 << 26:
+        raise UserError(f"-r {cfg.width} {cfg.height} is too large", where="command line")
+    return cfg
