@@ -164,7 +164,7 @@ class Scene:
         lights = Lights(
             *(getattr(self.lights, f)[keep] for f in
               ("kind", "radiance", "position", "direction", "dim_x", "dim_y")),
-            names=[n for n, k in zip(self.lights.names, keep) if k],
+            names=[n for n, k in zip(self.lights.names, keep, strict=True) if k],
         )
         return Scene(**{**self.__dict__, "lights": lights})
 
