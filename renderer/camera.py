@@ -9,6 +9,8 @@ This module is the one place that knows that; every renderer and the Mitsuba exp
 Sensor convention (`Camera::generate_ray`): for normalized image coordinates (x, y) in
 [0,1]², y growing upward (buffer row 0 is the bottom row of the PNG), the camera-space
 direction is ((2x−1)·tan(hFov/2), (2y−1)·tan(vFov/2), −1), then c2w, then normalized.
+Our images are stored top row first (renderer.result), so image row i, column j with an
+in-pixel offset (u, v) ∈ [0,1)² maps to x = (j + u)/W, y = (H − 1 − i + v)/H.
 """
 
 from __future__ import annotations

@@ -1,0 +1,81 @@
+"""What a render returns: the image plus the per-pixel moments the statistics need.
+
+Images in memory are (H, W, 3) arrays with row 0 the TOP row of the picture, as in PNG,
+EXR and Mitsuba's film.  (The CS184 binary's buffer has row 0 at the bottom; the flip
+happens once, in ray generation: see renderer.camera.)
+
+Both renderers produce this type: ours from its sample sums, Mitsuba's reference from the
+`moment` integrator (sum = m1·n, sum_sq = m2·n).  That is what lets harness.compare run
+Welch's t-test on either side without caring where the numbers came from.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class RenderResult:
+    """sum, sum_sq: float64 (H,W,3) per-channel sums of sample values and their squares;
+    count: (H,W) samples taken per pixel; stats: seconds, ray counts, M rays/s, NaN count…;
+    extra: optional named images (e.g. "normals")."""
+
+    sum: np.ndarray
+    sum_sq: np.ndarray
+    count: np.ndarray
+    stats: dict = field(default_factory=dict)
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return int(self.count.shape[0]), int(self.count.shape[1])
+
+    @property
+    def mean(self) -> np.ndarray:
+        """The HDR image: per-pixel sample mean, float64 (H,W,3)."""
+        n = np.maximum(self.count, 1)[..., None]
+        return self.sum / n
+
+    @property
+    def radiance(self) -> np.ndarray:
+        """The HDR image as float32, what gets written to EXR."""
+        return self.mean.astype(np.float32)
+
+    @property
+    def sample_variance(self) -> np.ndarray:
+        """Unbiased per-pixel per-channel variance of one sample (n−1 denominator)."""
+        n = self.count[..., None].astype(np.float64)
+        mean = self.sum / np.maximum(n, 1)
+        var = (self.sum_sq - n * mean * mean) / np.maximum(n - 1, 1)
+        return np.maximum(var, 0.0)
+
+    @property
+    def mean_variance(self) -> np.ndarray:
+        """Variance of the pixel mean: sample variance / n."""
+        return self.sample_variance / np.maximum(self.count, 1)[..., None]
+
+    @classmethod
+    def from_moments(cls, m1: np.ndarray, m2: np.ndarray, spp: int, stats: dict | None = None
+                     ) -> RenderResult:
+        """From first and second raw moments per pixel at a fixed spp (Mitsuba `moment`)."""
+        n = int(spp)
+        count = np.full(m1.shape[:2], n, dtype=np.int64)
+        return cls(np.asarray(m1, np.float64) * n, np.asarray(m2, np.float64) * n, count,
+                   dict(stats or {}))
+
+    def minus(self, other: RenderResult) -> RenderResult:
+        """Difference of two independent renders (a bounce-k-only reference as
+        L(≤k) − L(≤k−1)).  Means subtract, variances of the means add; the returned
+        moments are synthetic ones at the smaller count that reproduce exactly that mean
+        and that variance of the mean."""
+        n = np.minimum(self.count, other.count)
+        mean = self.mean - other.mean
+        var_mean = self.mean_variance + other.mean_variance
+        nn = n[..., None].astype(np.float64)
+        s = mean * nn
+        # sample variance s² = var_mean·n  →  sum_sq = s²(n−1) + n·mean²
+        sum_sq = var_mean * nn * np.maximum(nn - 1, 1) + nn * mean * mean
+        stats = {"seconds": self.stats.get("seconds", 0.0) + other.stats.get("seconds", 0.0)}
+        return RenderResult(s, sum_sq, n.astype(np.int64), stats)
