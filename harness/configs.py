@@ -1,0 +1,181 @@
+"""Which configurations a scene needs, and what each one means on the Mitsuba side.
+
+One `renderer.config.Config` drives both renderers.  `mitsuba_meaning` spells out the
+translation (DESIGN.md): CS184 depth m is Mitsuba's `max_depth = m + 1`; "only bounce m"
+has no Mitsuba switch and is the difference of two references; hemisphere sampling cannot
+see delta lights, so its reference is the scene without them.
+
+`plan(scene)` returns the matrix of configs the homework's write-up shows for a scene, and
+for each family it leaves out, the reason, so the report can say why it is not there.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from renderer.config import Config
+from renderer.scene import (
+    DELTA_LIGHTS,
+    LIGHT_AREA,
+    LIGHT_HEMISPHERE,
+    MAT_DIFFUSE,
+    MAT_EMISSION,
+    MAT_MICROFACET,
+    Scene,
+)
+
+ROULETTE = 0.35  # termination probability the course write-ups use
+LIGHT_SWEEP = (1, 4, 16, 64)
+DEPTHS = (1, 2, 3, 4, 5)
+DEEP = 100
+
+
+@dataclass(frozen=True)
+class Planned:
+    """One config of a plan: a stable name, the part of the homework it belongs to, and
+    the Config itself (resolution and spp come from the preset, not the plan)."""
+
+    name: str
+    part: str
+    config: Config
+    title: str
+
+
+@dataclass
+class Plan:
+    configs: list[Planned] = field(default_factory=list)
+    left_out: dict[str, str] = field(default_factory=dict)  # family → why
+
+    def names(self) -> list[str]:
+        return [p.name for p in self.configs]
+
+
+@dataclass(frozen=True)
+class MitsubaMeaning:
+    """How one Config is rendered as a Mitsuba reference.
+
+    depths: the `path` max_depth of each reference; with two entries the expected image is
+    ref(depths[0]) − ref(depths[1]) (bounce-k-only).  drop_delta_lights: render the scene
+    without point/directional lights (hemisphere sampling cannot see them)."""
+
+    depths: tuple[int, ...]
+    drop_delta_lights: bool
+
+    @property
+    def is_difference(self) -> bool:
+        return len(self.depths) == 2
+
+
+def mitsuba_meaning(config: Config) -> MitsubaMeaning:
+    m = config.max_depth
+    if config.accumulate or m == 0:
+        depths: tuple[int, ...] = (m + 1,)
+    else:
+        depths = (m + 1, m)
+    return MitsubaMeaning(depths=depths, drop_delta_lights=config.hemisphere)
+
+
+def reference_scene(scene: Scene, config: Config) -> Scene:
+    """The scene whose physically correct image the config's estimator converges to."""
+    return scene.without_delta_lights() if mitsuba_meaning(config).drop_delta_lights else scene
+
+
+def has_interreflection(scene: Scene, samples: int = 4096, seed: int = 1) -> bool:
+    """Can light bounce twice?  True when some reflecting surface sees another reflecting
+    surface: rays in random directions from random points on reflecting primitives (both
+    sides of triangles, the outside of spheres) are traced and any hit on a non-emissive
+    primitive counts.  A lone plane or a single convex object under a light has nothing
+    to bounce off, so a multi-bounce sweep would show the same image five times."""
+    from renderer.accel import build_accel, trace_rays
+
+    reflects = scene.materials.kind != MAT_EMISSION
+    prim_mat = np.concatenate([scene.tri_material, scene.sphere_material])
+    candidates = np.flatnonzero(reflects[prim_mat])
+    if len(candidates) == 0:
+        return False
+    rng = np.random.default_rng(seed)
+    pick = candidates[rng.integers(0, len(candidates), samples)]
+    tri = pick[pick < scene.n_triangles]
+    sph = pick[pick >= scene.n_triangles] - scene.n_triangles
+    v = scene.tri_vertices[tri]
+    a, b = rng.random((2, len(tri), 1))
+    a, b = np.where(a + b > 1, 1 - a, a), np.where(a + b > 1, 1 - b, b)
+    n_tri = np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])
+    n_sph = rng.normal(size=(len(sph), 3))
+    n = np.concatenate([n_tri, n_sph])
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+    o = np.concatenate([v[:, 0] + a * (v[:, 1] - v[:, 0]) + b * (v[:, 2] - v[:, 0]),
+                        scene.sphere_center[sph] + n[len(tri):] * scene.sphere_radius[sph, None]])
+    n[: len(tri)][::2] *= -1  # both sides of triangles; spheres only from outside
+    d = rng.normal(size=o.shape)
+    d = np.where((d * n).sum(1, keepdims=True) < 0, -d, d)
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    eps = 1e-4 * max(scene.diagonal(), 1e-12)
+    _, prim = trace_rays(build_accel(scene), o + eps * n, d, eps, np.inf)
+    return bool(reflects[prim_mat[prim[prim >= 0]]].any())
+
+
+def plan(scene: Scene, base: Config | None = None) -> Plan:
+    """The configs a write-up of this scene needs, and why any family is left out.
+
+    `base` supplies resolution, spp and seed; the plan sets only what each config is about.
+    """
+    base = base or Config()
+    out = Plan()
+    has_area = scene.has_light(LIGHT_AREA)
+    n_delta = sum(scene.lights.count(k) for k in DELTA_LIGHTS)
+    only_delta = n_delta > 0 and n_delta == len(scene.lights)
+    has_hemi_light = scene.has_light(LIGHT_HEMISPHERE)
+    emissive = bool(len(scene.emissive_material_ids())) and bool(
+        np.isin(scene.tri_material, scene.emissive_material_ids()).any()
+        or np.isin(scene.sphere_material, scene.emissive_material_ids()).any())
+    bounces = has_interreflection(scene)
+    shades = bool(np.isin(scene.materials.kind, (MAT_DIFFUSE, MAT_MICROFACET)).any())
+
+    def add(name: str, part: str, title: str, **changes) -> None:
+        out.configs.append(Planned(name, part, base.with_(**changes), title))
+
+    add("zero_bounce", "3", "Zero-bounce (emission only, -m 0)", max_depth=0)
+    if not emissive and not has_hemi_light:
+        out.left_out["zero_bounce_sweep"] = (
+            "nothing in view emits (lights are not geometry in CS184), so the zero-bounce "
+            "image is black; it is shown once")
+    add("direct_light", "3", "Direct lighting, light sampling (-m 1)", max_depth=1)
+    add("direct_hemisphere", "3", "Direct lighting, uniform hemisphere (-H -m 1)",
+        max_depth=1, hemisphere=True)
+    if only_delta:
+        out.left_out["hemisphere_sweep"] = (
+            "only delta lights (point/directional): uniform hemisphere sampling can never "
+            "hit them, so hemisphere direct lighting is black; shown once, not swept")
+    if has_area:
+        for n in LIGHT_SWEEP:
+            add(f"light_samples_{n}", "3", f"Direct lighting with -l {n}", max_depth=1,
+                light_samples=n)
+    else:
+        out.left_out["light_sample_sweep"] = (
+            "no area light: -l only sets samples per area light; delta lights take one "
+            "sample each, so every -l gives the same image")
+    if bounces:
+        for m in DEPTHS:
+            add(f"depth_{m}", "4", f"Global illumination, accumulated, -m {m}", max_depth=m)
+        for m in DEPTHS:
+            add(f"bounce_{m}", "4", f"Only bounce {m} (-o 0 -m {m})", max_depth=m,
+                accumulate=False)
+        add(f"depth_{DEEP}_rr", "4",
+            f"-m {DEEP} with Russian roulette (termination {ROULETTE})",
+            max_depth=DEEP, roulette=ROULETTE)
+        add("depth_5_rr", "4", f"-m 5 with Russian roulette (termination {ROULETTE})",
+            max_depth=5, roulette=ROULETTE)
+    else:
+        out.left_out["multi_bounce_sweep"] = (
+            "no surface sees another reflecting surface, so every path beyond the first "
+            "bounce carries nothing: depths 2…5 would repeat the direct image")
+    if not shades:
+        out.left_out["adaptive"] = "no diffuse or glossy surface: nothing to converge"
+    else:
+        depth = 2 if bounces else 1
+        add("adaptive", "5", f"Adaptive sampling (-a 64 0.05, -m {depth})",
+            max_depth=depth, adaptive_batch=64, adaptive_tol=0.05)
+    return out
