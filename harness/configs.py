@@ -175,7 +175,11 @@ def plan(scene: Scene, base: Config | None = None) -> Plan:
     if not shades:
         out.left_out["adaptive"] = "no diffuse or glossy surface: nothing to converge"
     else:
+        # The example is -s 1024 -a 64 0.05: a budget 4× the preset's spp, batches
+        # of a sixteenth of it, so converged pixels visibly stop early.
         depth = 2 if bounces else 1
-        add("adaptive", "5", f"Adaptive sampling (-a 64 0.05, -m {depth})",
-            max_depth=depth, adaptive_batch=64, adaptive_tol=0.05)
+        spp = base.spp * 4
+        batch = max(1, spp // 16)
+        add("adaptive", "5", f"Adaptive sampling (-s {spp} -a {batch} 0.05, -m {depth})",
+            max_depth=depth, spp=spp, adaptive_batch=batch, adaptive_tol=0.05)
     return out
