@@ -1,0 +1,227 @@
+"""Compare a test render with a reference: Welch's t-test per pixel block, image metrics,
+false-colour error maps, and a one-paragraph verdict that says where any disagreement is.
+
+Welch's test follows Jung, Hanika & Dachsbacher, "Detecting Bias in Monte Carlo Renderers
+using Welch's t-test" (JCGT 9(2), 2020): per block, the difference of the two renders' block
+means over its standard error, with Welch–Satterthwaite degrees of freedom.  The block mean is
+the average of independent pixel means, so its variance is the sum of the pixels' variances of
+the mean over P² (see harness.stats for why this, and not the pooled sample variance).
+
+Luminance is Rec. 709 Y = 0.2126 R + 0.7152 G + 0.0722 B (colour-science's BT.709 weights,
+which are CGL's Vector3D::illum).  A RenderResult holds per-channel second moments but no cross
+moments, so the luminance sample standard deviation is bounded by Σ w_c s_c (Cauchy–Schwarz;
+exact when the channels are perfectly correlated, as when one path carries all three): the
+test is then conservative, never anti-conservative.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import colour
+import flip_evaluator
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from matplotlib.patches import Rectangle
+from skimage.metrics import structural_similarity
+
+from harness.stats import BlockTest, VarianceTerm, block_test
+from renderer.fsutil import atomic_path
+from renderer.imageio import tonemap_cs184
+from renderer.result import RenderResult
+
+_KR, _KB = colour.WEIGHTS_YCBCR["ITU-R BT.709"]
+LUMINANCE_WEIGHTS = np.array([_KR, 1.0 - _KR - _KB, _KB])
+RELMSE_EPS = 1e-2   # relMSE = mean((t − r)² / (r² + ε))
+MAPE_EPS = 1e-2     # MAPE = mean(|t − r| / (|r| + ε))
+
+
+def luminance(rgb: np.ndarray) -> np.ndarray:
+    """Rec. 709 luminance of (..., 3) linear RGB."""
+    return np.asarray(rgb, dtype=np.float64) @ LUMINANCE_WEIGHTS
+
+
+def mean_and_variance(result: RenderResult, channels: str = "luminance"
+                      ) -> tuple[np.ndarray, VarianceTerm, np.ndarray]:
+    """A render's per-pixel mean, the VarianceTerm of that mean, and the pixels that have a
+    variance estimate (≥ 2 samples).  channels: "luminance" → (H,W), "rgb" → (H,W,3)."""
+    n = result.count.astype(np.float64)
+    if channels == "rgb":
+        mean, var = result.mean, result.mean_variance
+        dof = np.broadcast_to((n - 1)[..., None], mean.shape)
+    elif channels == "luminance":
+        mean = luminance(result.mean)
+        sd = np.sqrt(result.sample_variance) @ LUMINANCE_WEIGHTS
+        var, dof = sd * sd / np.maximum(n, 1), n - 1
+    else:
+        raise ValueError(f"unknown channels {channels!r} (use 'luminance' or 'rgb')")
+    return mean, VarianceTerm(var, dof), result.count >= 2
+
+
+def welch_blocks(a: RenderResult, b: RenderResult, block: int = 8, alpha: float = 0.01,
+                 correction: str = "holm", *, channels: str = "luminance",
+                 mask: np.ndarray | None = None, rtol: float = 1e-5) -> BlockTest:
+    """Welch's t-test of E[a] = E[b] per block×block pixel block; a is the render under test,
+    b the reference (biases are reported relative to b).  Family-wise error rate α across all
+    blocks (and channels) by Holm or Šidák.  Pixels with < 2 samples on either side, or outside
+    mask, are left out."""
+    if a.shape != b.shape:
+        raise ValueError(f"image sizes differ: {a.shape} vs {b.shape}")
+    mean_a, term_a, ok_a = mean_and_variance(a, channels)
+    mean_b, term_b, ok_b = mean_and_variance(b, channels)
+    keep = ok_a & ok_b if mask is None else ok_a & ok_b & mask
+    return block_test(mean_a - mean_b, [term_a, term_b], ref=mean_b, block=block, mask=keep,
+                      rtol=rtol, alpha=alpha, correction=correction)
+
+
+def metrics(test_mean: np.ndarray, ref_mean: np.ndarray) -> dict[str, float]:
+    """Image metrics of a test HDR image against a reference, both (H,W,3) linear radiance.
+
+    mse, relmse (ε = RELMSE_EPS), mape (ε = MAPE_EPS): on radiance, averaged over pixels and
+    channels.  psnr (dB, peak 1), ssim, flip (LDR, mean): on the CS184 tone curve before
+    quantization, so they are not floored by 8-bit steps."""
+    t = np.asarray(test_mean, dtype=np.float64)
+    r = np.asarray(ref_mean, dtype=np.float64)
+    if t.shape != r.shape:
+        raise ValueError(f"image sizes differ: {t.shape} vs {r.shape}")
+    err = t - r
+    t_ldr, r_ldr = tonemap_cs184(t), tonemap_cs184(r)
+    mse_ldr = float(np.mean((t_ldr.astype(np.float64) - r_ldr) ** 2))
+    win = min(7, *(s - (s + 1) % 2 for s in t.shape[:2]))   # odd, ≤ the smaller side
+    ssim = (float(structural_similarity(r_ldr, t_ldr, channel_axis=-1, data_range=1.0,
+                                        win_size=win)) if win >= 3 else math.nan)
+    _, flip, _ = flip_evaluator.evaluate(np.ascontiguousarray(r_ldr),
+                                         np.ascontiguousarray(t_ldr), "LDR", applyMagma=False)
+    return {
+        "mse": float(np.mean(err**2)),
+        "relmse": float(np.mean(err**2 / (r * r + RELMSE_EPS))),
+        "mape": float(np.mean(np.abs(err) / (np.abs(r) + MAPE_EPS))),
+        "psnr": math.inf if mse_ldr == 0 else 10.0 * math.log10(1.0 / mse_ldr),
+        "ssim": ssim,
+        "flip": float(flip),
+    }
+
+
+def error_map_png(path: str | os.PathLike, values: np.ndarray, *, cmap: str = "magma",
+                  vmin: float = 0.0, vmax: float | None = None, label: str = "",
+                  threshold: float | None = None, outline: np.ndarray | None = None,
+                  block: int = 8) -> None:
+    """A false-colour map of values (H,W) with a colour bar, written atomically.  threshold
+    draws a line on the colour bar (e.g. the rejection level); outline (Hb,Wb) bool draws a box
+    around each marked block×block block."""
+    values = np.asarray(values, dtype=np.float64)
+    h, w = values.shape
+    if vmax is None:
+        finite = values[np.isfinite(values)]
+        vmax = float(finite.max()) if finite.size and finite.max() > vmin else vmin + 1.0
+    fig = Figure(figsize=(6.0, 6.0 * h / w + 0.9), dpi=100)
+    FigureCanvasAgg(fig)
+    ax = fig.add_axes((0.02, 0.22, 0.96, 0.76))
+    im = ax.imshow(values, cmap=cmap, vmin=vmin, vmax=vmax, interpolation="nearest")
+    ax.set_axis_off()
+    if outline is not None:
+        for by, bx in np.argwhere(outline):
+            ax.add_patch(Rectangle((bx * block - 0.5, by * block - 0.5), block, block,
+                                   fill=False, edgecolor="cyan", linewidth=1.0))
+    cax = fig.add_axes((0.1, 0.1, 0.8, 0.04))
+    bar = fig.colorbar(im, cax=cax, orientation="horizontal")
+    bar.set_label(label)
+    if threshold is not None:
+        bar.ax.axvline(threshold, color="cyan", linewidth=2.0)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png")
+
+
+@dataclass
+class Comparison:
+    """A comparison of one test render with a reference: the block test, the metrics, and
+    the two mean images (kept for the error maps)."""
+
+    welch: BlockTest
+    metrics: dict[str, float]
+    test_mean: np.ndarray = field(repr=False)
+    ref_mean: np.ndarray = field(repr=False)
+    channels: str = "luminance"
+
+    @property
+    def verdict(self) -> str:
+        return "biased" if self.welch.reject else "consistent"
+
+    def region(self) -> dict | None:
+        """Where the rejected blocks are and the relative bias inside them."""
+        box = self.welch.bbox()
+        if box is None:
+            return None
+        bias, se = self.welch.region_bias(self.welch.rejected_blocks)
+        return {"bbox": box, "relative_bias": bias, "relative_bias_se": se}
+
+    def summary(self) -> str:
+        """One paragraph: the verdict, where the disagreement is and how large, the metrics."""
+        wt = self.welch
+        h, w = wt.shape
+        test = (f"Welch's t-test on {wt.block}×{wt.block} blocks of {self.channels}, "
+                f"{wt.correction.capitalize()} family-wise α = {wt.alpha:g}")
+        if wt.reject:
+            reg = self.region()
+            x0, y0, x1, y1 = reg["bbox"]
+            bias = reg["relative_bias"]
+            text = (f"BIASED: {int(wt.rejected.sum())} of {wt.n_tests} tests "
+                    f"({wt.fraction_rejected:.1%}) reject ({test}; smallest adjusted "
+                    f"p = {wt.p_family:.2g}). The rejected blocks lie in x {x0}–{x1 - 1}, "
+                    f"y {y0}–{y1 - 1} of the {w}×{h} image (row 0 = top); there the test "
+                    f"render is {abs(bias):.1%} too {'dark' if bias < 0 else 'bright'} "
+                    f"({bias:+.2%} ± {reg['relative_bias_se']:.2%}).")
+        else:
+            text = (f"CONSISTENT: no block rejects ({test}, {wt.n_tests} tests; smallest "
+                    f"adjusted p = {wt.p_family:.2g}).")
+        overall, overall_se = wt.region_bias()
+        m = self.metrics
+        return (f"{text} Whole image: {overall:+.2%} ± {overall_se:.2%} against the reference. "
+                f"MSE {m['mse']:.3g}, relMSE {m['relmse']:.3g}, MAPE {m['mape']:.3g}, "
+                f"PSNR {m['psnr']:.1f} dB, SSIM {m['ssim']:.4f}, FLIP {m['flip']:.4f}.")
+
+    def to_dict(self) -> dict:
+        """The verdict and figures as plain JSON-able values."""
+        wt = self.welch
+        overall, overall_se = wt.region_bias()
+        return {"verdict": self.verdict, "p_family": wt.p_family, "alpha": wt.alpha,
+                "correction": wt.correction, "block": wt.block, "channels": self.channels,
+                "n_tests": wt.n_tests, "n_rejected": int(wt.rejected.sum()),
+                "fraction_rejected": wt.fraction_rejected, "region": self.region(),
+                "relative_bias": overall, "relative_bias_se": overall_se,
+                "metrics": dict(self.metrics)}
+
+    def write_maps(self, folder: str | os.PathLike, prefix: str = "") -> dict[str, Path]:
+        """Write abs_error.png (|ΔY|), rel_error.png (signed ΔY / (Y_ref + ε): blue = too
+        dark, red = too bright) and pvalue.png (−log10 adjusted p, line and boxes at the
+        rejection level) into folder; returns their paths by name."""
+        folder = Path(folder)
+        dy = luminance(self.test_mean) - luminance(self.ref_mean)
+        rel = dy / (np.abs(luminance(self.ref_mean)) + MAPE_EPS)
+        lim = float(np.quantile(np.abs(rel), 0.99)) or 1e-3
+        wt = self.welch
+        p = wt.p_map()
+        p = p if p.ndim == 2 else p.min(axis=-1)
+        logp = -np.log10(np.maximum(p, 1e-16))
+        thr = -math.log10(wt.alpha)
+        paths = {name: folder / f"{prefix}{name}.png" for name in ("abs_error", "rel_error",
+                                                                    "pvalue")}
+        error_map_png(paths["abs_error"], np.abs(dy), cmap="magma", label="|ΔY| (radiance)")
+        error_map_png(paths["rel_error"], rel, cmap="RdBu_r", vmin=-lim, vmax=lim,
+                      label=f"ΔY / (Y_ref + {MAPE_EPS:g})")
+        error_map_png(paths["pvalue"], logp, cmap="viridis", vmax=max(2 * thr, logp.max()),
+                      label=f"−log10 adjusted p ({wt.correction}); line: α = {wt.alpha:g}",
+                      threshold=thr, outline=wt.rejected_blocks, block=wt.block)
+        return paths
+
+
+def compare(test: RenderResult, ref: RenderResult, *, block: int = 8, alpha: float = 0.01,
+            correction: str = "holm", channels: str = "luminance",
+            mask: np.ndarray | None = None) -> Comparison:
+    """Welch's block test and the metrics of test against ref, in one Comparison."""
+    welch = welch_blocks(test, ref, block, alpha, correction, channels=channels, mask=mask)
+    return Comparison(welch, metrics(test.mean, ref.mean), test.mean, ref.mean, channels)

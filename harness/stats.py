@@ -1,0 +1,233 @@
+"""Block statistics: aggregate per-pixel differences over pixel blocks and test whether each
+block's mean difference is zero, with a family-wise error correction across blocks.
+
+One machine serves two uses.  Welch's t-test between two renders (harness.compare) passes the
+per-pixel difference of the two means with two variance terms, each estimated from that side's
+own samples.  The grader passes (submission − reference) with a variance calibrated at the
+submission's spp, the reference's own variance and the 8-bit quantization variance.
+
+Why this is the right block statistic: pixels are independent (each draws its own random
+numbers), so the block mean of the difference, D̄ = (1/P) Σ_p d_p, has variance
+(1/P²) Σ_p Σ_k v_kp, where v_kp is term k's variance of pixel p's mean (s²/n for a sample
+mean).  Pooling all samples of a block as if they were one i.i.d. sample would add the spread
+of the pixel expectations across the block to that variance and blunt the test.  The variance
+estimate is a sum of independent scaled χ² terms, so its degrees of freedom are
+Welch–Satterthwaite's ν = (Σ c_i)² / Σ c_i²/ν_i over every pixel and term (a term with a known
+variance has ν_i = ∞).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import special
+
+
+@dataclass(frozen=True)
+class VarianceTerm:
+    """One independent source of noise in the per-pixel difference: var is the variance it
+    adds to each pixel's difference (same shape as the difference), dof the degrees of freedom
+    of that estimate (n − 1 for a sample variance of n samples; np.inf when known)."""
+
+    var: np.ndarray
+    dof: np.ndarray | float
+
+
+def block_grid(shape: tuple[int, int], block: int) -> tuple[int, int]:
+    """Number of blocks down and across; edge blocks may be partial."""
+    h, w = shape
+    return -(-h // block), -(-w // block)
+
+
+def block_sum(x: np.ndarray, block: int, mask: np.ndarray | None = None) -> np.ndarray:
+    """Sum of x (H,W,...) over the pixels of each block where mask (H,W) is true → (Hb,Wb,...)."""
+    x = np.asarray(x, dtype=np.float64)
+    if mask is not None:
+        x = np.where(mask.reshape(mask.shape + (1,) * (x.ndim - 2)), x, 0.0)
+    h, w = x.shape[:2]
+    hb, wb = block_grid((h, w), block)
+    pad = [(0, hb * block - h), (0, wb * block - w)] + [(0, 0)] * (x.ndim - 2)
+    x = np.pad(x, pad)
+    return x.reshape(hb, block, wb, block, *x.shape[2:]).sum(axis=(1, 3))
+
+
+def block_count(shape: tuple[int, int], block: int, mask: np.ndarray | None = None) -> np.ndarray:
+    """Pixels in each block (that the mask keeps) → int (Hb,Wb)."""
+    ones = np.ones(shape) if mask is None else mask.astype(np.float64)
+    return np.rint(block_sum(ones, block)).astype(np.int64)
+
+
+def block_mean(x: np.ndarray, block: int, mask: np.ndarray | None = None) -> np.ndarray:
+    """Mean of x over each block's (kept) pixels; 0 for a block with none."""
+    s = block_sum(x, block, mask)
+    n = block_count(np.shape(x)[:2], block, mask).reshape(s.shape[:2] + (1,) * (s.ndim - 2))
+    return s / np.maximum(n, 1)
+
+
+def upsample(block_map: np.ndarray, block: int, shape: tuple[int, int]) -> np.ndarray:
+    """A per-block map (Hb,Wb,...) repeated back onto pixels (H,W,...)."""
+    up = np.repeat(np.repeat(block_map, block, axis=0), block, axis=1)
+    return up[: shape[0], : shape[1]]
+
+
+def t_pvalue(t: np.ndarray, dof: np.ndarray | float) -> np.ndarray:
+    """Two-sided p-value of Student's t (normal where dof is infinite)."""
+    return np.minimum(1.0, 2.0 * special.stdtr(dof, -np.abs(t)))
+
+
+def adjust_pvalues(p: np.ndarray, method: str = "holm") -> np.ndarray:
+    """Family-wise adjusted p-values (reject where adjusted ≤ α).  Holm's step-down holds under
+    any dependence; Šidák's single step is exact for independent tests (blocks are)."""
+    p = np.asarray(p, dtype=np.float64)
+    m = p.size
+    if m == 0:
+        return p.copy()
+    if method == "sidak":
+        return -np.expm1(m * np.log1p(-np.minimum(p, 1.0)))
+    if method != "holm":
+        raise ValueError(f"unknown correction {method!r} (use 'holm' or 'sidak')")
+    flat = p.ravel()
+    order = np.argsort(flat, kind="stable")
+    steps = np.minimum(1.0, (m - np.arange(m)) * flat[order])
+    adjusted = np.empty(m)
+    adjusted[order] = np.maximum.accumulate(steps)
+    return adjusted.reshape(p.shape)
+
+
+@dataclass
+class BlockTest:
+    """Per-block test of "mean difference = 0".  Block arrays are (Hb,Wb) or (Hb,Wb,C), one
+    test per block and channel; all tested ones form the family that the correction covers.
+
+    diff_sum, var_sum, ref_sum: block sums of the pixel difference, of its variance and of the
+    reference; npix: kept pixels per block (Hb,Wb); estimate = diff_sum/npix; se its standard
+    error (including the precision floor); dof: Satterthwaite degrees of freedom."""
+
+    shape: tuple[int, int]
+    block: int
+    alpha: float
+    correction: str
+    npix: np.ndarray
+    diff_sum: np.ndarray
+    var_sum: np.ndarray
+    ref_sum: np.ndarray
+    estimate: np.ndarray
+    se: np.ndarray
+    dof: np.ndarray
+    p: np.ndarray
+    p_adj: np.ndarray
+    tested: np.ndarray
+
+    @property
+    def n_tests(self) -> int:
+        return int(self.tested.sum())
+
+    @property
+    def rejected(self) -> np.ndarray:
+        """Blocks (and channels) whose adjusted p-value is ≤ α."""
+        return self.tested & (self.p_adj <= self.alpha)
+
+    @property
+    def rejected_blocks(self) -> np.ndarray:
+        """(Hb,Wb): blocks where any channel rejects."""
+        r = self.rejected
+        return r if r.ndim == 2 else r.any(axis=-1)
+
+    @property
+    def reject(self) -> bool:
+        """The family-wise verdict: some block differs, at family-wise error rate α."""
+        return bool(self.rejected.any())
+
+    @property
+    def p_family(self) -> float:
+        """The smallest adjusted p-value: the family's p-value for "no block differs"."""
+        return float(self.p_adj[self.tested].min()) if self.n_tests else 1.0
+
+    @property
+    def fraction_rejected(self) -> float:
+        return float(self.rejected.sum() / self.n_tests) if self.n_tests else 0.0
+
+    @property
+    def relative(self) -> np.ndarray:
+        """Relative bias per block: mean difference / mean reference (0 where the reference
+        is 0)."""
+        ref = self.ref_sum
+        return np.divide(self.diff_sum, ref, out=np.zeros_like(self.diff_sum), where=ref != 0)
+
+    def p_map(self, adjusted: bool = True) -> np.ndarray:
+        """The (adjusted) p-value of each pixel's block, (H,W) or (H,W,C); 1 where untested."""
+        p = np.where(self.tested, self.p_adj if adjusted else self.p, 1.0)
+        return upsample(p, self.block, self.shape)
+
+    def region_bias(self, blocks: np.ndarray | None = None) -> tuple[float, float]:
+        """Relative bias pooled over the given blocks (Hb,Wb) bool (default: all), summed over
+        channels, with its standard error: (Σ diff / Σ ref, √Σ var / Σ ref)."""
+        sel = self.npix > 0 if blocks is None else blocks & (self.npix > 0)
+        ref = float(self.ref_sum[sel].sum())
+        if ref == 0.0:
+            return 0.0, float("inf")
+        return float(self.diff_sum[sel].sum()) / ref, float(np.sqrt(self.var_sum[sel].sum())) / ref
+
+    def bbox(self, blocks: np.ndarray | None = None) -> tuple[int, int, int, int] | None:
+        """Pixel bounding box (x0, y0, x1, y1), exclusive ends, of the given blocks (default:
+        the rejected ones); None when there are none."""
+        sel = self.rejected_blocks if blocks is None else blocks
+        if not sel.any():
+            return None
+        ys, xs = np.nonzero(sel)
+        b, (h, w) = self.block, self.shape
+        return (int(xs.min()) * b, int(ys.min()) * b,
+                min(w, (int(xs.max()) + 1) * b), min(h, (int(ys.max()) + 1) * b))
+
+
+def block_test(diff: np.ndarray, terms: Sequence[VarianceTerm], *, ref: np.ndarray,
+               block: int = 8, mask: np.ndarray | None = None, rtol: float = 1e-5,
+               alpha: float = 0.01, correction: str = "holm") -> BlockTest:
+    """Test, per block, that the mean of diff (H,W) or (H,W,C) is zero, given independent
+    per-pixel variance terms; ref (same shape) is the reference the bias is relative to.
+
+    rtol adds a known variance (rtol·|block mean|)² so that differences at the level of float32
+    rounding (a constant emitter stored as 0.3 in one renderer and 0.30000001 in the other) do
+    not count as bias; biases below rtol are not light transport.  Blocks where both sides are
+    exactly constant and equal get p = 1, constant and different p = 0, never NaN.
+    mask (H,W) keeps pixels (e.g. drops a watermark or pixels with fewer than 2 samples)."""
+    diff = np.asarray(diff, dtype=np.float64)
+    shape = diff.shape[:2]
+    if mask is None:
+        mask = np.ones(shape, dtype=bool)
+    mask = mask & np.all(np.isfinite(diff).reshape(shape + (-1,)), axis=-1)
+    npix = block_count(shape, block, mask)
+    bshape = npix.shape + (1,) * (diff.ndim - 2)
+    p_count = np.maximum(npix, 1).reshape(bshape).astype(np.float64)
+
+    diff_sum = block_sum(diff, block, mask)
+    ref_sum = block_sum(ref, block, mask)
+    var_sum = np.zeros_like(diff_sum)
+    var2_over_dof = np.zeros_like(diff_sum)
+    for term in terms:
+        var = np.broadcast_to(np.asarray(term.var, dtype=np.float64), diff.shape)
+        dof = np.broadcast_to(np.asarray(term.dof, dtype=np.float64), diff.shape)
+        var_sum += block_sum(var, block, mask)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            var2 = np.where(np.isfinite(dof) & (var > 0), var * var / dof, 0.0)
+        var2_over_dof += block_sum(var2, block, mask)      # Satterthwaite denominator
+
+    estimate = diff_sum / p_count
+    ref_mean = ref_sum / p_count
+    floor_sd = rtol * np.maximum(np.abs(ref_mean), np.abs(ref_mean + estimate))
+    # V = Σ var / P² + floor²; ν = V² / (Σ var²/ν / P⁴), both scaled by P² to keep sums.
+    v_scaled = var_sum + (floor_sd * p_count) ** 2
+    se = np.sqrt(v_scaled) / p_count
+    with np.errstate(divide="ignore", invalid="ignore"):
+        dof = np.where(var2_over_dof > 0, v_scaled**2 / var2_over_dof, np.inf)
+        t = np.where(se > 0, estimate / se, np.where(estimate == 0, 0.0, np.inf))
+    p = t_pvalue(t, dof)
+
+    tested = np.broadcast_to((npix > 0).reshape(bshape), p.shape).copy()
+    p = np.where(tested, p, 1.0)
+    p_adj = np.ones_like(p)
+    p_adj[tested] = adjust_pvalues(p[tested], correction)
+    return BlockTest(shape, block, alpha, correction, npix, diff_sum, var_sum, ref_sum,
+                     estimate, se, dof, p, p_adj, tested)

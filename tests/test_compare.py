@@ -1,0 +1,259 @@
+"""Welch's block test, the generic block machinery and the image metrics, on synthetic Monte
+Carlo renders (seeded per-pixel samples) whose truth is known."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from PIL import Image
+from scipy import stats
+
+from harness import compare
+from harness.stats import VarianceTerm, adjust_pvalues, block_mean, block_sum, block_test
+from renderer.result import RenderResult
+
+ALBEDO = np.array([0.9, 0.6, 0.3])
+
+
+def gradient(h: int = 32, w: int = 32) -> np.ndarray:
+    """A smooth expected image (luminance-ish scale), so pixel expectations vary in a block."""
+    yy, xx = np.mgrid[0:h, 0:w]
+    return 0.1 + 0.8 * xx / w + 0.3 * np.sin(yy / 5.0) ** 2
+
+
+def render(mu: np.ndarray, spp: int, seed: int, dist: str = "exponential",
+           channel_noise: float = 0.0) -> RenderResult:
+    """Samples X·albedo per pixel with E[X] = mu (exponential: CV 1, skewed like MC radiance),
+    plus optional independent per-channel noise."""
+    rng = np.random.default_rng(seed)
+    shape = mu.shape + (spp,)
+    if dist == "exponential":
+        x = rng.exponential(1.0, shape) * mu[..., None]
+    else:
+        x = mu[..., None] + 0.5 * mu[..., None] * rng.standard_normal(shape)
+    s = x[..., None] * ALBEDO
+    if channel_noise:
+        s = s + channel_noise * rng.standard_normal(s.shape)
+    return RenderResult(s.sum(axis=2), (s * s).sum(axis=2), np.full(mu.shape, spp))
+
+
+def constant(value, h: int = 16, w: int = 16, spp: int = 8, dtype=np.float64) -> RenderResult:
+    v = np.asarray(value, dtype=dtype).astype(np.float64)
+    s = np.full((h, w, 3), v * spp)
+    return RenderResult(s, np.full((h, w, 3), v * v * spp), np.full((h, w), spp))
+
+
+# --- the false-alarm rate under the null -----------------------------------------------------
+
+def _false_alarms(n_seeds: int, alpha: float, correction: str, **kw) -> int:
+    spp, block, dist, channels, noise = (kw.get(k, d) for k, d in (
+        ("spp", 16), ("block", 8), ("dist", "exponential"), ("channels", "luminance"),
+        ("noise", 0.0)))
+    mu = gradient()
+    alarms = 0
+    for seed in range(n_seeds):
+        a = render(mu, spp, 2 * seed, dist, noise)
+        b = render(mu, spp, 2 * seed + 1, dist, noise)
+        alarms += compare.welch_blocks(a, b, block, alpha, correction, channels=channels).reject
+    return alarms
+
+
+@pytest.mark.parametrize("correction", ["holm", "sidak"])
+@pytest.mark.parametrize("alpha", [0.01, 0.05])
+def test_family_wise_false_alarm_rate_is_at_most_alpha(alpha, correction):
+    """300 null pairs (16 blocks each): false alarms within the binomial 99.9% bound at α."""
+    n = 300
+    alarms = _false_alarms(n, alpha, correction)
+    assert alarms <= stats.binom.ppf(0.999, n, alpha)
+
+
+@pytest.mark.parametrize("kw", [
+    {"dist": "normal", "spp": 3, "block": 2},               # few dof: Satterthwaite matters
+    {"channels": "rgb", "noise": 0.05},                      # 3 channels × 16 blocks
+    {"noise": 0.2},                                          # channels partly independent
+])
+def test_false_alarm_rate_holds_at_low_spp_and_per_channel(kw):
+    n, alpha = 200, 0.05
+    assert _false_alarms(n, alpha, "holm", **kw) <= stats.binom.ppf(0.999, n, alpha)
+
+
+def test_block_p_values_are_uniform_under_the_null():
+    mu = gradient()
+    p = np.concatenate([compare.welch_blocks(render(mu, 16, 2 * s), render(mu, 16, 2 * s + 1))
+                        .p.ravel() for s in range(100)])
+    assert stats.kstest(p, "uniform").pvalue > 1e-3
+
+
+def test_one_pixel_blocks_are_exactly_welchs_t_test():
+    rng = np.random.default_rng(5)
+    xa = rng.exponential(1.0, (2, 3, 12, 3))
+    xb = rng.exponential(1.1, (2, 3, 20, 3))
+    a = RenderResult(xa.sum(2), (xa**2).sum(2), np.full((2, 3), 12))
+    b = RenderResult(xb.sum(2), (xb**2).sum(2), np.full((2, 3), 20))
+    ours = compare.welch_blocks(a, b, block=1, channels="rgb", rtol=0.0)
+    ref = stats.ttest_ind(xa, xb, axis=2, equal_var=False)
+    np.testing.assert_allclose(ours.p, ref.pvalue, rtol=1e-9)
+
+
+# --- companion tests: injected biases are rejected where they are ------------------------------
+
+def test_three_percent_darker_is_rejected_everywhere():
+    mu = gradient()
+    result = compare.compare(render(0.97 * mu, 1024, 10), render(mu, 1024, 11))
+    wt = result.welch
+    assert wt.reject and wt.fraction_rejected >= 0.75
+    bias, se = wt.region_bias()
+    assert abs(bias + 0.03) < 3 * se
+    text = result.summary()
+    assert text.startswith("BIASED") and "too dark" in text
+
+
+def test_missing_cosine_pattern_is_rejected_where_it_is_strong():
+    """A smooth multiplicative bias 1 + 0.25 r² (r = distance from the centre, 1 at a corner),
+    like a dropped cos θ: the corners are biased by ~25%, the centre hardly at all."""
+    h = w = 48
+    yy, xx = np.mgrid[0:h, 0:w]
+    r2 = ((yy + 0.5 - h / 2) ** 2 + (xx + 0.5 - w / 2) ** 2) / (2 * (h / 2) ** 2)
+    factor = 1 + 0.25 * r2
+    mu = gradient(h, w)
+    wt = compare.welch_blocks(render(mu * factor, 256, 20), render(mu, 256, 21))
+    assert wt.reject
+    bias_per_block = block_mean(factor - 1, 8)
+    rej = wt.rejected_blocks
+    assert rej[0, 0] and rej[0, -1] and rej[-1, 0] and rej[-1, -1]       # corners
+    assert not rej[2:4, 2:4].any()                                        # centre
+    assert bias_per_block[rej].min() > bias_per_block[~rej].mean()
+
+
+@pytest.mark.parametrize("correction", ["holm", "sidak"])
+def test_region_only_bias_is_located(correction):
+    h, w = 32, 48
+    mu = gradient(h, w)
+    biased = mu.copy()
+    biased[8:24, 16:32] *= 1.05                 # blocks (1..2, 2..3)
+    wt = compare.welch_blocks(render(biased, 1024, 30), render(mu, 1024, 31),
+                              correction=correction)
+    region = np.zeros(wt.rejected_blocks.shape, bool)
+    region[1:3, 2:4] = True
+    assert wt.reject
+    assert not (wt.rejected_blocks & ~region).any()
+    assert wt.rejected_blocks[region].sum() >= 3
+    x0, y0, x1, y1 = wt.bbox()
+    assert x0 >= 16 and x1 <= 32 and y0 >= 8 and y1 <= 24
+    bias, _ = wt.region_bias(wt.rejected_blocks)
+    assert 0.02 < bias < 0.08
+
+
+def test_known_variance_z_test_for_the_grader():
+    """The grader's use: a noisy image with no variance of its own, tested against a known
+    per-pixel variance (dof = ∞); unbiased passes, 3% darker is caught."""
+    rng = np.random.default_rng(40)
+    mu = gradient()
+    sigma = 0.05 * mu
+    ok = mu + sigma * rng.standard_normal(mu.shape)
+    dark = 0.97 * mu + sigma * rng.standard_normal(mu.shape)
+    term = VarianceTerm(sigma**2, np.inf)
+    assert not block_test(ok - mu, [term], ref=mu).reject
+    assert block_test(dark - mu, [term], ref=mu).fraction_rejected > 0.9
+
+
+# --- zero variance and missing data -----------------------------------------------------------
+
+def test_equal_constants_give_p_one_without_nan():
+    for value in (0.5, 0.0):
+        wt = compare.welch_blocks(constant(value), constant(value))
+        assert np.all(wt.p == 1.0) and not wt.reject
+        assert np.all(np.isfinite(wt.estimate)) and np.all(np.isfinite(wt.se))
+
+
+def test_different_constants_give_p_zero():
+    wt = compare.welch_blocks(constant(0.5), constant(0.6))
+    assert np.all(wt.p == 0.0) and wt.fraction_rejected == 1.0
+
+
+def test_float32_rounding_of_a_constant_is_not_bias():
+    wt = compare.welch_blocks(constant(0.3), constant(0.3, dtype=np.float32))
+    assert not wt.reject
+
+
+def test_constant_against_noisy_has_finite_p():
+    mu = np.full((16, 16), 0.5)
+    noisy = render(mu, 64, 50)
+    flat = RenderResult(noisy.mean * 64, (noisy.mean**2) * 64, np.full((16, 16), 64))
+    wt = compare.welch_blocks(flat, noisy)
+    assert np.all(np.isfinite(wt.p)) and not wt.reject
+
+
+def test_pixels_without_a_variance_estimate_are_left_out():
+    a, b = constant(0.5), constant(0.5)
+    a.count[:8, :8] = 1                         # one whole block with a single sample
+    a.sum[:8, :8] = 9.0                         # …and a wildly different value
+    wt = compare.welch_blocks(a, b)
+    assert wt.n_tests == 3 and not wt.tested[0, 0] and not wt.reject
+
+
+def test_masked_pixels_do_not_count():
+    a, b = constant(0.5), constant(0.5)
+    a.sum[-5:, :8] = 80.0                       # a "watermark" in the bottom-left
+    mask = np.ones((16, 16), bool)
+    mask[-5:, :8] = False
+    assert compare.welch_blocks(a, b).reject
+    assert not compare.welch_blocks(a, b, mask=mask).reject
+
+
+# --- machinery --------------------------------------------------------------------------------
+
+def test_adjusted_p_values():
+    p = np.array([0.01, 0.04, 0.03, 0.005])
+    np.testing.assert_allclose(adjust_pvalues(p, "holm"), [0.03, 0.06, 0.06, 0.02])
+    np.testing.assert_allclose(adjust_pvalues(p, "sidak"), 1 - (1 - p) ** 4)
+    with pytest.raises(ValueError):
+        adjust_pvalues(p, "bonferonni")
+
+
+def test_block_sums_handle_partial_edge_blocks():
+    x = np.arange(5 * 7, dtype=float).reshape(5, 7)
+    s = block_sum(x, 4)
+    assert s.shape == (2, 2) and s.sum() == x.sum()
+    assert s[1, 1] == x[4:, 4:].sum()
+    wt = block_test(np.zeros((5, 7)), [VarianceTerm(np.ones((5, 7)), np.inf)],
+                    ref=np.ones((5, 7)), block=4)
+    assert wt.npix.tolist() == [[16, 12], [4, 3]] and wt.p_map().shape == (5, 7)
+
+
+# --- metrics and outputs ----------------------------------------------------------------------
+
+def test_metrics_of_identical_images():
+    img = render(gradient(), 4, 60).mean
+    m = compare.metrics(img, img)
+    assert m["mse"] == 0 and m["relmse"] == 0 and m["mape"] == 0
+    assert m["psnr"] == np.inf and m["ssim"] == pytest.approx(1.0) and m["flip"] == 0
+
+
+def test_metrics_of_a_darker_image():
+    ref = np.full((16, 16, 3), 0.5)
+    m = compare.metrics(0.97 * ref, ref)
+    assert m["mse"] == pytest.approx(0.015**2)
+    assert m["relmse"] == pytest.approx(0.015**2 / (0.25 + compare.RELMSE_EPS))
+    assert m["mape"] == pytest.approx(0.015 / (0.5 + compare.MAPE_EPS))
+    assert m["ssim"] < 1 and m["flip"] > 0 and np.isfinite(m["psnr"])
+
+
+def test_luminance_weights_are_rec709():
+    np.testing.assert_allclose(compare.LUMINANCE_WEIGHTS, [0.2126, 0.7152, 0.0722])
+
+
+def test_error_maps_and_summary(tmp_path):
+    mu = gradient()
+    biased = mu.copy()
+    biased[:16] *= 0.9
+    result = compare.compare(render(biased, 256, 70), render(mu, 256, 71))
+    paths = result.write_maps(tmp_path, prefix="x_")
+    for path in paths.values():
+        with Image.open(path) as im:
+            assert im.format == "PNG" and im.size[0] > 100
+    assert "too dark" in result.summary() and "y 0–15" in result.summary()
+    d = result.to_dict()
+    assert d["verdict"] == "biased" and d["region"]["bbox"][3] <= 16
+    same = compare.compare(render(mu, 64, 72), render(mu, 64, 73))
+    assert same.verdict == "consistent" and same.summary().startswith("CONSISTENT")
