@@ -3,6 +3,7 @@ PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+BLOB := scenes/generated/cornell_blob.dae
 
 .PHONY: setup report test lint bench clean
 
@@ -13,18 +14,23 @@ $(STAMP): pyproject.toml
 	@bash .ci/system-deps
 	@touch $(STAMP)
 
-setup: $(STAMP)
+# the 100k-triangle bundled scene is generated, not committed (deterministic, ~3.5 MB)
+$(BLOB): $(wildcard scenes/*.py) | $(STAMP)
+	$(BIN)/python -m scenes.make_scenes cornell_blob
+	@touch $@
 
-report: $(STAMP)
+setup: $(STAMP) $(BLOB)
+
+report: $(STAMP) $(BLOB)
 	$(BIN)/python -m harness.report $(ARGS)
 
-test: $(STAMP)
+test: $(STAMP) $(BLOB)
 	$(BIN)/python -m pytest $(ARGS)
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
 
-bench: $(STAMP)
+bench: $(STAMP) $(BLOB)
 	$(BIN)/python -m harness.bench all
 
 clean:
