@@ -184,7 +184,7 @@ class _Reader:
         link = self.root.find("scene/instance_visual_scene")
         if link is None:
             raise self.error("has no <scene><instance_visual_scene>")
-        visual = self.deref(link, "<instance_visual_scene>")
+        visual = self.deref(link, "<scene>")
         for node, transform in self.walk(visual, up):
             self.instance(node, transform)
         return self.assemble()
@@ -610,7 +610,8 @@ def _parse_xml(path: Path) -> Element:
         root = SafeET.parse(path).getroot()
     except EntitiesForbidden as err:
         raise UserError(f"declares the XML entity {err.name!r}; entity declarations are "
-                        "refused (they can expand without bound)", path=where) from None
+                        "refused (they can expand without bound or read other files)",
+                        path=where) from None
     except DefusedXmlException as err:
         raise UserError(f"refused unsafe XML: {err}", path=where) from None
     except ParseError as err:

@@ -113,7 +113,7 @@ def _check_indices(counts, idx, n_vert, path, where) -> None:
                         "binary needs at least 3", path=path, where=where)
     bad = np.flatnonzero((idx < 0) | (idx >= n_vert))
     if bad.size:
-        raise UserError(f"vertex index {idx[bad[0]]} is past its source of {n_vert} positions",
+        raise UserError(f"vertex index {idx[bad[0]]} is outside its source of {n_vert} positions",
                         path=path, where=where)
     poly = np.repeat(np.arange(len(counts), dtype=np.int64), counts)
     key = np.sort(poly * n_vert + idx)

@@ -162,7 +162,7 @@ def test_build_fan_triangulates_and_keeps_smooth_normals():
 
 BAD_MESHES = {
     "two-vertex polygon": ([[0, 1]], 2, "at least 3"),
-    "index past source": ([[0, 1, 5]], 3, "past its source"),
+    "index past source": ([[0, 1, 5]], 3, "outside its source"),
     "repeated vertex": ([[0, 1, 1]], 3, "repeats vertex"),
     "unused position": ([[0, 1, 2]], 4, "used by no polygon"),
     "inconsistent winding": ([[0, 1, 2], [0, 1, 3]], 4, "same orientation"),
