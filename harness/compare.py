@@ -225,3 +225,12 @@ def compare(test: RenderResult, ref: RenderResult, *, block: int = 8, alpha: flo
     """Welch's block test and the metrics of test against ref, in one Comparison."""
     welch = welch_blocks(test, ref, block, alpha, correction, channels=channels, mask=mask)
     return Comparison(welch, metrics(test.mean, ref.mean), test.mean, ref.mean, channels)
+
+
+if __name__ == "__main__":
+    import sys
+
+    from harness.compare_cli import main
+    from renderer.cli import run_cli
+
+    sys.exit(run_cli(main))

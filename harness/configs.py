@@ -51,6 +51,17 @@ class Plan:
     def names(self) -> list[str]:
         return [p.name for p in self.configs]
 
+    def why_not(self, name: str) -> str:
+        """Why config `name` is not in this plan (it must not be)."""
+        family = next((fam for prefix, fam in FAMILY_OF_PREFIX if name.startswith(prefix)),
+                      None)
+        return self.left_out.get(family, "not planned for this scene")
+
+
+# Config-name prefixes → the left-out family that covers them.
+FAMILY_OF_PREFIX = (("light_samples_", "light_sample_sweep"), ("depth_", "multi_bounce_sweep"),
+                    ("bounce_", "multi_bounce_sweep"), ("adaptive", "adaptive"))
+
 
 @dataclass(frozen=True)
 class MitsubaMeaning:

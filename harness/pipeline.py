@@ -41,7 +41,7 @@ class Preset:
 
 
 PRESETS = {
-    "ci": Preset("ci", 32, 24, 32, 128, block=4),
+    "ci": Preset("ci", 48, 36, 64, 256, block=12),
     "quick": Preset("quick", 96, 72, 64, 256, block=8),
     "full": Preset("full", 480, 360, 256, 2048, block=16),
 }
@@ -49,17 +49,16 @@ PRESETS = {
 
 @dataclass
 class SceneRun:
-    """Everything computed once per scene: the scene, its BVH and its plan."""
+    """Everything computed once per scene: the scene and its BVH."""
 
     name: str
     path: Path
     scene: Scene
-    plan: Plan
     accel: object = field(repr=False, default=None)
     load_seconds: float = 0.0
 
     @classmethod
-    def load(cls, path: str | Path, preset: Preset, seed: int = 0) -> SceneRun:
+    def load(cls, path: str | Path) -> SceneRun:
         from renderer.accel import build_accel
         from renderer.collada import load
 
@@ -67,8 +66,10 @@ class SceneRun:
         path = Path(path)
         scene = load(path)
         accel = build_accel(scene)
-        return cls(path.stem, path, scene, plan(scene, preset.base(seed)), accel,
-                   time.perf_counter() - t0)
+        return cls(path.stem, path, scene, accel, time.perf_counter() - t0)
+
+    def plan(self, preset: Preset, seed: int = 0) -> Plan:
+        return plan(self.scene, preset.base(seed))
 
     def camera(self, config: Config) -> Camera:
         return place(self.scene, config.width, config.height)

@@ -1,0 +1,73 @@
+"""`python -m harness.compare SCENE --config "-s 64 -l 4 -m 5 -r 120 90"`.
+
+Renders the scene with our renderer, fetches the Mitsuba reference from the cache (or
+renders it), and prints the verdict of Welch's block test, the metrics and where any
+disagreement is.  Exit 0 when consistent, 1 when biased, 2 on bad input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+from harness.pipeline import DEFAULT_CACHE, SceneRun, render_ours, render_reference
+from renderer.config import Config
+from renderer.errors import UserError
+
+
+def main(argv: list[str]) -> int:
+    ap = argparse.ArgumentParser(prog="python -m harness.compare", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("scene", type=Path, help="CS184 .dae scene")
+    ap.add_argument("--config", default="-s 64 -l 4 -m 5 -r 120 90",
+                    help="CS184 flags of the render to check (default: %(default)s)")
+    ap.add_argument("--ref-spp", type=int, default=0,
+                    help="reference samples per pixel (default: 4 × the config's -s)")
+    ap.add_argument("--block", type=int, default=8, help="Welch block size in pixels")
+    ap.add_argument("--alpha", type=float, default=0.01, help="family-wise false-alarm rate")
+    ap.add_argument("--cache", type=Path, default=DEFAULT_CACHE, help="reference cache folder")
+    ap.add_argument("--refresh", action="store_true", help="re-render the reference")
+    ap.add_argument("--out", type=Path, help="write error maps and compare.json here")
+    args = ap.parse_args(argv)
+    if not args.scene.is_file():
+        raise UserError("no such scene file", path=str(args.scene))
+    config = Config.parse(args.config)
+    ref_spp = args.ref_spp or 4 * config.spp
+    if not 0 < args.alpha < 1:
+        raise UserError(f"--alpha must be in (0, 1), got {args.alpha}", where="command line")
+
+    from harness.compare import compare
+
+    run = SceneRun.load(args.scene)
+    print(f"{run.name}: {run.scene.n_triangles} triangles, {run.scene.n_spheres} spheres, "
+          f"{len(run.scene.lights)} lights; config {config}")
+    t0 = time.perf_counter()
+    ours = render_ours(run, config)
+    t_ours = time.perf_counter() - t0
+    ref = render_reference(run, config, ref_spp, cache_dir=args.cache, refresh=args.refresh)
+    if ref.stats.get("cache") == "hit":
+        print(f"reference: cache hit at {ref_spp} spp, nothing rendered in Mitsuba")
+    else:
+        print(f"reference: rendered in Mitsuba at {ref_spp} spp in "
+              f"{ref.stats.get('seconds', 0.0):.2f} s (now cached)")
+    print(f"ours: {t_ours:.2f} s")
+    cmp = compare(ours, ref, block=args.block, alpha=args.alpha)
+    print(cmp.summary())
+    if args.out:
+        from renderer.fsutil import write_text
+
+        cmp.write_maps(args.out)
+        write_text(args.out / "compare.json", json.dumps(
+            {"scene": str(args.scene), "config": str(config), "ref_spp": ref_spp,
+             **cmp.to_dict()}, indent=2, default=float))
+        print(f"maps and compare.json in {args.out}")
+    return 0 if cmp.verdict == "consistent" else 1
+
+
+if __name__ == "__main__":
+    from renderer.cli import run_cli
+
+    sys.exit(run_cli(main))

@@ -1,0 +1,132 @@
+"""The correctness gates: for every bundled scene and every config in its plan, our
+renderer converges to the same image as Mitsuba 3 (Welch's block test).
+
+False alarms are controlled for the whole suite, not per gate: with N planned gates each
+runs at α_gate = 1 − (1 − α_suite)^(1/N) (Šidák), so the chance that any gate of a correct
+renderer fails is α_suite = 0.01.  Within a gate, Holm's correction across blocks keeps the
+gate's own family-wise rate at α_gate.  Seeds are fixed, so the outcome is deterministic.
+
+The companion tests below run the same machinery at the same α_gate on images with a
+known bias and require a rejection where the bias is.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from bias_injection import direct_without_cosine, scaled
+
+from harness.configs import DEPTHS, LIGHT_SWEEP
+from harness.pipeline import PRESETS, SceneRun, render_ours, render_reference, run_config
+from scenes.make_scenes import bundled_scenes
+
+SUITE_ALPHA = 0.01
+PRESET = PRESETS["ci"]
+CONFIG_NAMES = (
+    ["zero_bounce", "direct_light", "direct_hemisphere"]
+    + [f"light_samples_{n}" for n in LIGHT_SWEEP]
+    + [f"depth_{m}" for m in DEPTHS] + [f"bounce_{m}" for m in DEPTHS]
+    + ["depth_5_rr", "depth_100_rr", "adaptive"]
+)
+SCENES = {p.stem: p for p in bundled_scenes()}
+
+
+@pytest.fixture(scope="session")
+def scene_runs(tmp_path_factory):
+    return {name: SceneRun.load(path) for name, path in SCENES.items()}
+
+
+@pytest.fixture(scope="session")
+def plans(scene_runs):
+    return {name: run.plan(PRESET) for name, run in scene_runs.items()}
+
+
+@pytest.fixture(scope="session")
+def gate_alpha(plans) -> float:
+    n = sum(len(p.configs) for p in plans.values())
+    return 1.0 - (1.0 - SUITE_ALPHA) ** (1.0 / n)
+
+
+@pytest.fixture(scope="session")
+def cache_dir(tmp_path_factory):
+    return tmp_path_factory.mktemp("reference-cache")
+
+
+@pytest.mark.parametrize("config_name", CONFIG_NAMES)
+@pytest.mark.parametrize("scene_name", sorted(SCENES))
+def test_gate(scene_name, config_name, scene_runs, plans, gate_alpha, cache_dir):
+    plan = plans[scene_name]
+    planned = {p.name: p for p in plan.configs}.get(config_name)
+    if planned is None:
+        pytest.skip(f"{scene_name}: {plan.why_not(config_name)}")
+    out = run_config(scene_runs[scene_name], planned, PRESET, cache_dir=cache_dir,
+                     alpha=gate_alpha)
+    assert out.ours.stats.get("nan_count", 0) == 0
+    assert out.passed, f"{scene_name} {planned.config}: {out.comparison.summary()}"
+
+
+# -- companions: each gate must be able to fail -------------------------------------------
+
+def _gate(run, config, ours, gate_alpha, cache_dir):
+    from harness.compare import compare
+
+    ref = render_reference(run, config, PRESET.ref_spp, cache_dir=cache_dir)
+    return compare(ours, ref, block=PRESET.block, alpha=gate_alpha)
+
+
+def _direct(run):
+    return run.plan(PRESET).configs[1].config  # direct_light
+
+
+def test_gate_rejects_a_3_percent_darker_image(scene_runs, gate_alpha, cache_dir):
+    run = scene_runs["cornell_spheres"]
+    cfg = _direct(run)
+    cmp = _gate(run, cfg, scaled(render_ours(run, cfg), 0.97), gate_alpha, cache_dir)
+    assert cmp.verdict == "biased", cmp.summary()
+    bias, _ = cmp.welch.region_bias(cmp.welch.rejected_blocks)
+    assert bias < 0  # too dark, where it was made dark (everywhere lit)
+
+
+def test_gate_rejects_a_region_made_darker_only_there(scene_runs, gate_alpha, cache_dir):
+    run = scene_runs["cornell_spheres"]
+    cfg = _direct(run)
+    ours = render_ours(run, cfg)
+    h, w = ours.shape
+    region = np.zeros((h, w), bool)
+    region[h // 2:, : w // 2] = True  # bottom-left quarter
+    cmp = _gate(run, cfg, scaled(ours, 0.9, where=region), gate_alpha, cache_dir)
+    assert cmp.verdict == "biased", cmp.summary()
+    x0, y0, x1, y1 = cmp.welch.bbox(cmp.welch.rejected_blocks)
+    assert y0 >= h // 2 - PRESET.block and x1 <= w // 2 + PRESET.block
+
+
+def test_gate_rejects_an_image_missing_the_cosine_term(scene_runs, gate_alpha, cache_dir):
+    run = scene_runs["cornell_empty"]
+    cfg = _direct(run)
+    ours = direct_without_cosine(run.scene, cfg, run.accel)
+    cmp = _gate(run, cfg, ours, gate_alpha, cache_dir)
+    assert cmp.verdict == "biased", cmp.summary()
+    # Dropping cos θ at the receiver brightens grazing light most: the walls, not the floor
+    # under the light.  The rejected blocks must carry a positive bias.
+    bias, _ = cmp.welch.region_bias(cmp.welch.rejected_blocks)
+    assert bias > 0
+
+
+def test_gate_rejects_one_bounce_too_few(scene_runs, gate_alpha, cache_dir):
+    run = scene_runs["cornell_spheres"]
+    planned = {p.name: p for p in run.plan(PRESET).configs}
+    cfg = planned["depth_3"].config
+    ours = render_ours(run, cfg.with_(max_depth=2))
+    cmp = _gate(run, cfg, ours, gate_alpha, cache_dir)
+    assert cmp.verdict == "biased", cmp.summary()
+    assert cmp.welch.region_bias(cmp.welch.rejected_blocks)[0] < 0
+
+
+def test_gate_rejects_hemisphere_sampling_with_pdf_one_over_pi(scene_runs, gate_alpha,
+                                                               cache_dir):
+    """Dividing by pdf 1/π instead of 1/(2π) halves every hemisphere sample's weight: the
+    buggy estimator's image is exactly the correct one times ½, sample by sample."""
+    run = scene_runs["cornell_empty"]
+    cfg = {p.name: p for p in run.plan(PRESET).configs}["direct_hemisphere"].config
+    cmp = _gate(run, cfg, scaled(render_ours(run, cfg), 0.5), gate_alpha, cache_dir)
+    assert cmp.verdict == "biased", cmp.summary()
