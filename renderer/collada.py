@@ -46,7 +46,7 @@ import argparse
 import math
 import warnings
 from collections import Counter
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from xml.etree.ElementTree import Element, ParseError
 
@@ -100,7 +100,7 @@ class _Reader:
         self.root = _parse_xml(path)
         self.ids = {el.get("id"): el for el in self.root.iter() if el.get("id") is not None}
         self.material_rows: list[dict] = []
-        self.material_index: dict[int, int] = {}
+        self.material_index: dict[object, int] = {}
         self.lights: list[dict] = []
         self.cameras: list[CameraSpec] = []
         self.tri_vertices: list[np.ndarray] = []
@@ -362,8 +362,8 @@ class _Reader:
         bind = self.child(node, "instance_geometry/bind_material/technique_common/"
                                 "instance_material", where)
         if bind is None:
-            return self.material_row(None, {"kind": MAT_DIFFUSE, "reflectance": DEFAULT_GREY,
-                                            "name": "default"})
+            return self.material_row("default", lambda: {
+                "kind": MAT_DIFFUSE, "reflectance": DEFAULT_GREY, "name": "default"})
         target = bind.get("target")
         if target is None:
             raise self.error("<instance_material> has no target", where)
@@ -372,13 +372,13 @@ class _Reader:
         if material is None:
             raise self.error(f'<instance_material target="{target}"> names no element in '
                              "the file", where)
-        return self.material_row(material, None)
+        return self.material_row(id(material), lambda: self.parse_material(material))
 
-    def material_row(self, material: Element | None, row: dict | None) -> int:
-        key = id(material)
+    def material_row(self, key: object, make: Callable[[], dict]) -> int:
+        """Row of the materials table for `key`, made on first use."""
         if key not in self.material_index:
             self.material_index[key] = len(self.material_rows)
-            self.material_rows.append(row if row is not None else self.parse_material(material))
+            self.material_rows.append(make())
         return self.material_index[key]
 
     def parse_material(self, material: Element) -> dict:
@@ -387,7 +387,7 @@ class _Reader:
         if link is None:
             raise self.error("has no <instance_effect>", where)
         effect = self.deref(link, where)
-        name = material.get("name") or material.get("id") or "material"
+        name = material.get("id") or material.get("name") or "material"
         cgl = self.technique_cgl(effect)
         if cgl is None:
             common = self.technique_common(effect)

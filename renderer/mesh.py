@@ -7,7 +7,8 @@ every vertex one normal:
 
 * interior vertex v: the normalized sum over its corners of cross(p_next − p_v,
   p_nextnext − p_v) — for triangles the area-weighted face normal, oriented by the
-  right-hand rule of the file's winding (counter-clockwise seen from the side it points to);
+  right-hand rule of the file's winding (counter-clockwise seen from the side it points to),
+  computed after the node transform, so a mirroring transform flips it with the geometry;
 * boundary vertex v: the loop in computeNormal walks `h = h->next()->twin()` from v's
   boundary half-edge, which circles the *neighbouring* boundary vertex u instead of v.  It
   sums cross(p_u − p_v, p_w − p_v) over the faces around u (w = the vertex after u in each
@@ -19,14 +20,17 @@ Shading in the binary depends on that normal, not on the winding and not on the 
 side: `Triangle::intersect` (libs/x64_linux/libpt31.so, 0x88b0) interpolates the vertex
 normals without turning them towards the ray, `estimate_direct_lighting_importance`
 (0x111bf) drops light samples with w_in.z < 0 in the shading frame, and hemisphere and BSDF
-sampling draw w_in from the normal's side only.  A point is lit by light arriving on the side
-its shading normal points to, whichever side it is seen from.  An export to Mitsuba must
-carry these normals (its `diffuse` is one-sided in the shading frame) rather than trust the
-file's winding; `twosided` would light sides the binary leaves dark.
+sampling draw w_in from the normal's side only; nothing tests w_out.  A point is lit by
+light arriving on the side its shading normal points to, whichever side it is seen from.
+An export to Mitsuba must carry these normals (its `diffuse` is one-sided in the shading
+frame) rather than trust the file's winding; `twosided` would light sides the binary leaves
+dark.  The two still differ for a surface seen from behind its normal: Mitsuba shows black,
+the binary shows the front's lighting.
 
-`SceneObjects::Mesh` hands the renderer only the first three vertices of every face, so a
-polygon with more than three vertices loses the rest of its area in the binary; that is
-evidently unintended and we fan-triangulate instead (the normals still follow the binary).
+`SceneObjects::Mesh` (src/scene/object.cpp) hands the renderer only the first three
+vertices of every face, so a polygon with more than three vertices loses the rest of its
+area in the binary; that is evidently unintended and we fan-triangulate instead (the
+normals still follow the binary).
 """
 
 from __future__ import annotations

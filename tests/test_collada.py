@@ -306,6 +306,13 @@ def test_triangles_and_polygons_read_like_polylist(tmp_path, prim):
     np.testing.assert_allclose(other.tri_normals, ref.tri_normals)
 
 
+def test_only_the_first_polylist_of_a_mesh_is_read(tmp_path):
+    text = minimal()
+    first = text[text.index("<polylist"):text.index("</polylist>") + len("</polylist>")]
+    scene = load(tmp_path, text.replace(first, first + first.replace("0 0 1 0 2 0", "9 9 9")))
+    assert scene.n_triangles == 2
+
+
 def test_quads_are_fan_triangulated(tmp_path):
     pos, _ = QUAD
     scene = load(tmp_path, minimal(geometries=mesh_geometry("floor-mesh", pos, [(0, 1, 2, 3)])))
