@@ -117,6 +117,8 @@ BAD = {
                                   ["no <radiance>"]),
     "no mesh no sphere": (minimal(geometries='<geometry id="floor-mesh"/>'),
                           ['geometry "floor-mesh"', "no <mesh>"]),
+    "nested too deep": (minimal(nodes="<node>" * 300 + "</node>" * 300 + FLOOR_NODE
+                                + CAM_NODE), ["nest deeper than 256"]),
     "short color": (minimal(lights=light("lamp", "<ambient><color>1 1</color></ambient>")),
                     ["<color> holds 2 numbers, needs at least 3"]),
 }
