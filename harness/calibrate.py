@@ -1,0 +1,254 @@
+"""The null distribution of a submitted render: what a *correct* image at the submission's
+config looks like, including the noise at its spp and what the 8-bit PNG encoding does.
+
+A submission is one image; it carries no variance of its own.  `calibrate` renders the
+submission's config K times with our renderer and independent seeds (cached on disk, keyed by
+the scene's content, the config, K, the seeds and the renderer's source), and `null_model`
+turns those replicates into, per pixel and channel (R, G, B and Rec. 709 luminance Y):
+
+* the null expectation of the submission's decoded value g(code) and the variance terms of
+  (g − expectation), each a `harness.stats.VarianceTerm` ready for `block_test`;
+* the sensitivity m = dE[g]/dλ of that expectation to a global radiance scale λ, which is the
+  reference radiance where nothing clips and less where clipping censors the data.  Relative
+  biases are Σ diff / Σ m: clipped pixels carry no information about the scale and do not
+  dilute the estimate.
+
+Ground truth is physics: each replicate is rescaled per pixel so that the replicates' mean
+equals the reference (Mitsuba) mean, X'_k = X_k · μ_ref / X̄, and only then encoded.  The
+replicates thus supply the *shape* of the noise at this spp, the reference its *centre*.
+Where nothing ever clips and the noise spans several codes this reduces to E[g] ≈ μ_ref; where
+everything clips E[g] = g(255) exactly and the pixel carries no information, as it should.
+
+Variance of diff = g(submission) − Ê[g], four independent terms:
+1. the submission's own noise, Var[g(X')] over the replicates (dof K − 1);
+2. the noise of the estimated expectation, Var[g(X') − s·X'] / K (dof K − 1): the replicate
+   mean is pinned to μ_ref, so only the part of g that does not follow the scale remains;
+3. the reference's noise propagated through s = m / μ_ref, s²·Var[μ_ref] (dof n_ref − 1);
+4. a quantization floor (known, dof ∞): the variance is never taken below w²/12, the variance
+   of a value spread uniformly over its code interval of width w.  Without it a pixel whose
+   noise is far below one code (a smooth, nearly deterministic region) would get zero
+   variance from K replicates that all fell into one code, and a submission that falls into
+   the neighbouring code — the same radiance to within rounding — would reject.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, fields, is_dataclass
+from pathlib import Path
+
+import numpy as np
+
+from harness.compare import LUMINANCE_WEIGHTS
+from harness.stats import VarianceTerm
+from renderer.config import Config
+from renderer.fsutil import atomic_path
+from renderer.imageio import THRESHOLDS, encode_cs184
+from renderer.scene import Scene
+
+CALIBRATION_FORMAT = 1
+SEED_BASE = 0x5EED_0000   # replicate k uses seed SEED_BASE + k: far from the seeds people pick
+DEFAULT_K = 16
+CHANNELS = ("R", "G", "B", "Y")
+ENCODINGS = ("png", "exr")
+
+# The value a code stands for: the midpoint of its radiance interval; the clipped code 255 is
+# a lower bound only and stands for that bound (the null model knows how often it occurs).
+CODE_VALUE = np.concatenate([(THRESHOLDS[:255] + THRESHOLDS[1:256]) / 2, [THRESHOLDS[255]]])
+# Squared width of each code's interval; code 255 (unbounded) borrows its neighbour's.
+_W = np.diff(THRESHOLDS[:256])
+CODE_WIDTH2 = np.concatenate([_W * _W, [_W[-1] ** 2]])
+
+RenderFn = Callable[[Config], np.ndarray]   # config (with its seed) → (H,W,3) pixel means
+
+
+def _hash_value(h: hashlib._Hash, value) -> None:
+    if isinstance(value, np.ndarray):
+        h.update(f"{value.dtype.str}{value.shape}".encode())
+        h.update(np.ascontiguousarray(value).tobytes())
+    elif is_dataclass(value):
+        for f in fields(value):
+            h.update(f.name.encode())
+            _hash_value(h, getattr(value, f.name))
+    elif isinstance(value, (list, tuple)):
+        h.update(f"seq{len(value)}".encode())
+        for v in value:
+            _hash_value(h, v)
+    else:
+        h.update(repr(value).encode())
+
+
+def scene_digest(scene: Scene) -> str:
+    """sha256 of everything in the scene model (geometry, materials, lights, camera spec)."""
+    h = hashlib.sha256()
+    _hash_value(h, scene)
+    return h.hexdigest()
+
+
+def renderer_digest() -> str:
+    """sha256 of the renderer's source: a changed kernel invalidates every calibration."""
+    h = hashlib.sha256()
+    for path in sorted((Path(__file__).resolve().parents[1] / "renderer").glob("*.py")):
+        h.update(path.name.encode())
+        h.update(path.read_bytes())
+    return h.hexdigest()
+
+
+def replicate_seeds(k: int, base: int = SEED_BASE) -> tuple[int, ...]:
+    return tuple(base + i for i in range(k))
+
+
+def calibration_key(scene: Scene, config: Config, seeds: tuple[int, ...]) -> str:
+    cfg = config.key()
+    cfg.pop("seed")
+    payload = {"format": CALIBRATION_FORMAT, "scene": scene_digest(scene), "config": cfg,
+               "seeds": list(seeds), "renderer": renderer_digest()}
+    return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
+
+
+@dataclass
+class Calibration:
+    """K independent renders of one config by our renderer: replicates (K,H,W,3) float32
+    pixel means, the seeds they used, the render time and the cache key."""
+
+    config: Config
+    seeds: tuple[int, ...]
+    replicates: np.ndarray
+    seconds: float
+    key: str
+    cache: str = "miss"
+
+    @property
+    def k(self) -> int:
+        return int(self.replicates.shape[0])
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return int(self.replicates.shape[1]), int(self.replicates.shape[2])
+
+
+def _read(path: Path, key: str) -> tuple[np.ndarray, dict] | None:
+    if not path.is_file():
+        return None
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            meta = json.loads(str(z["meta"]))
+            reps = np.array(z["replicates"], dtype=np.float32)
+    except Exception:  # truncated or foreign file: a miss, recomputed
+        return None
+    return (reps, meta) if meta.get("key") == key else None
+
+
+def calibrate(scene: Scene, config: Config, *, k: int = DEFAULT_K,
+              cache_dir: str | Path = ".cache/reference", refresh: bool = False,
+              accel=None, render_fn: RenderFn | None = None,
+              seed_base: int = SEED_BASE) -> Calibration:
+    """The K replicate renders of `config` (its seed is ignored), from the cache in
+    `cache_dir/calibration/` when present.  render_fn replaces our renderer (tests)."""
+    if k < 2:
+        raise ValueError(f"calibration needs K >= 2 replicates, got {k}")
+    seeds = replicate_seeds(k, seed_base)
+    key = calibration_key(scene, config, seeds)
+    path = Path(cache_dir) / "calibration" / f"{key}.npz"
+    entry = None if refresh else _read(path, key)
+    if entry is not None:
+        reps, meta = entry
+        return Calibration(config, seeds, reps, float(meta["seconds"]), key, cache="hit")
+    if render_fn is None:
+        render_fn = _our_renderer(scene, accel)
+    t0 = time.perf_counter()
+    reps = np.stack([np.asarray(render_fn(config.with_(seed=s)), dtype=np.float32)
+                     for s in seeds])
+    seconds = time.perf_counter() - t0
+    meta = {"key": key, "seconds": seconds, "config": str(config), "seeds": list(seeds)}
+    with atomic_path(path) as tmp:
+        np.savez_compressed(tmp, replicates=reps, meta=np.array(json.dumps(meta)))
+    print(f"harness.calibrate: {k} replicate renders of {config} in {seconds:.1f} s",
+          file=sys.stderr)
+    return Calibration(config, seeds, reps, seconds, key)
+
+
+def _our_renderer(scene: Scene, accel) -> RenderFn:
+    from renderer.accel import build_accel
+    from renderer.render import render
+
+    acc = accel if accel is not None else build_accel(scene)
+    return lambda cfg: render(scene, cfg, accel=acc).mean
+
+
+@dataclass
+class NullModel:
+    """Per pixel, channels (R, G, B, Y) on the last axis: expected, the null E[g(code)];
+    sensitivity, dE[g]/dλ under a global radiance scale λ; terms, the variance terms of
+    g − expected; clip_prob (H,W,3), how often a correct render clips there; centre, the
+    radiance the replicates were pinned to."""
+
+    encoding: str
+    expected: np.ndarray
+    sensitivity: np.ndarray
+    terms: list[VarianceTerm]
+    clip_prob: np.ndarray
+    centre: np.ndarray
+
+    def scaled(self, factor: float) -> list[VarianceTerm]:
+        """The variance terms multiplied by factor (a submission noisier than ours)."""
+        return [VarianceTerm(t.var * factor, t.dof) for t in self.terms]
+
+
+def with_luminance(rgb: np.ndarray) -> np.ndarray:
+    """(..., 3) → (..., 4): R, G, B and Rec. 709 Y."""
+    rgb = np.asarray(rgb, dtype=np.float64)
+    return np.concatenate([rgb, (rgb @ LUMINANCE_WEIGHTS)[..., None]], axis=-1)
+
+
+def decode_values(codes: np.ndarray) -> np.ndarray:
+    """uint8 codes → the radiance each stands for (CODE_VALUE), float64."""
+    return CODE_VALUE[np.asarray(codes, dtype=np.uint8)]
+
+
+def null_model(replicates: np.ndarray, centre: np.ndarray, centre_var: np.ndarray,
+               centre_dof: np.ndarray | float, encoding: str) -> NullModel:
+    """The null model of a submission encoded as `encoding` ("png": CS184 8-bit PNG, "exr":
+    float32 radiance) whose expectation is `centre` (H,W,3) radiance, known with variance
+    centre_var (of the mean) and dof centre_dof, from replicates (K,H,W,3)."""
+    if encoding not in ENCODINGS:
+        raise ValueError(f"unknown encoding {encoding!r}; use one of {ENCODINGS}")
+    x = np.asarray(replicates, dtype=np.float64)
+    k = x.shape[0]
+    centre = np.asarray(centre, dtype=np.float64)
+    mean = x.mean(axis=0)
+    pos = mean > 0
+    ratio = np.divide(centre, mean, out=np.zeros_like(centre), where=pos)
+    xp = np.where(pos, x * ratio, centre)                   # replicates pinned to the centre
+    if encoding == "png":
+        codes = encode_cs184(xp)
+        g = CODE_VALUE[codes]
+        unclipped = codes < 255
+        quant = CODE_WIDTH2[codes].mean(axis=0) / 12.0
+        clip_prob = 1.0 - unclipped.mean(axis=0)
+        del codes
+    else:
+        g = xp.astype(np.float32).astype(np.float64)
+        unclipped = np.ones(x.shape, dtype=bool)
+        quant = np.zeros(centre.shape)
+        clip_prob = np.zeros(centre.shape)
+    m_rgb = (xp * unclipped).mean(axis=0)
+    s = np.divide(m_rgb, centre, out=np.ones_like(m_rgb), where=centre > 0)
+    g4, xs4 = with_luminance(g), with_luminance(xp * s)
+    w = LUMINANCE_WEIGHTS
+    var_sub = g4.var(axis=0, ddof=1)
+    var_cal = (g4 - xs4).var(axis=0, ddof=1) / k
+    sd_ref = s * np.sqrt(np.maximum(centre_var, 0.0))
+    var_ref = np.concatenate([sd_ref**2, ((sd_ref @ w) ** 2)[..., None]], axis=-1)
+    quant4 = np.concatenate([quant, (quant @ (w * w))[..., None]], axis=-1)
+    dof_ref = np.broadcast_to(np.asarray(centre_dof, dtype=np.float64), centre.shape[:2])
+    terms = [VarianceTerm(var_sub, float(k - 1)),
+             VarianceTerm(var_cal, float(k - 1)),
+             VarianceTerm(var_ref, np.repeat(dof_ref[..., None], 4, axis=-1)),
+             VarianceTerm(np.maximum(quant4 - var_sub, 0.0), np.inf)]
+    return NullModel(encoding, g4.mean(axis=0), with_luminance(m_rgb), terms, clip_prob,
+                     with_luminance(centre))
