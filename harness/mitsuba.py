@@ -412,10 +412,13 @@ def build_export(scene: Scene, camera: Camera, *, max_depth: int | None = None,
                                "kind": MATERIAL_NAMES[kind], "plugin": plugin,
                                "semantics": MATERIAL_SEMANTICS[kind][1]})
         if kind == MAT_EMISSION and _emits(scene, mid):
-            notes.append(f"material {mat_ids[mid]}: CS184 never samples emissive meshes as "
-                         "lights (no MeshLight; collada.cpp builds EmissionBSDF with dir 0, "
-                         "which emits nothing), here it is a physical area emitter that "
-                         "lights the scene")
+            notes.append(f"material {mat_ids[mid]}: emissive mesh exported as a one-sided "
+                         "area emitter that lights the scene.  CS184 never samples emissive "
+                         "meshes as lights (no MeshLight; collada.cpp even builds their "
+                         "EmissionBSDF with dir 0, so they emit nothing) and renderer."
+                         "integrator adds their emission, two-sided, only where a camera, "
+                         "delta-bounce or hemisphere ray hits them: the references agree "
+                         "with ours only at max depth 0, seen from the front")
 
     files: dict[str, bytes] = {}
     shapes_meta = []
@@ -447,7 +450,7 @@ def build_export(scene: Scene, camera: Camera, *, max_depth: int | None = None,
         shapes_meta.append({"id": f"sphere{i}", "material": mat_ids[mid]})
 
     lights_meta = []
-    lo, hi = scene.bbox()
+    lo, hi = _bounds_with_area_lights(scene)
     for i in range(len(scene.lights)):
         kind = int(scene.lights.kind[i])
         lights_meta.append(_light(root, scene, i, (lo, hi), notes))
@@ -482,6 +485,18 @@ def build_export(scene: Scene, camera: Camera, *, max_depth: int | None = None,
         "notes": notes,
     }
     return Export(xml, files, meta, counts)
+
+
+def _bounds_with_area_lights(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
+    """Everything a shadow ray can hit: the objects and the area-light parallelograms."""
+    lo, hi = scene.bbox()
+    L = scene.lights
+    for i in np.flatnonzero(L.kind == LIGHT_AREA):
+        for sx in (-0.5, 0.5):
+            for sy in (-0.5, 0.5):
+                p = L.position[i] + sx * L.dim_x[i] + sy * L.dim_y[i]
+                lo, hi = np.minimum(lo, p), np.maximum(hi, p)
+    return lo, hi
 
 
 def _light(root: ET.Element, scene: Scene, i: int, bbox, notes: list[str]) -> dict:

@@ -322,6 +322,24 @@ def test_point_light_renders_without_falloff_and_mitsuba_point_with():
     assert ratio == pytest.approx(0.25, rel=0.02)  # the companion: falloff is detectable
 
 
+@pytest.mark.parametrize("direction, cos", [((0, -1, 0), 1.0), ((0.6, -0.8, 0), 0.8)])
+def test_directional_light_delivers_radiance_times_cos(tmp_path: Path, direction, cos):
+    """CS184 DirectionalLight: L·f·cos θ with pdf 1, light travelling along `direction`."""
+    mi = hm.import_mitsuba()
+    floor = small_box("directional")
+    lights = make_lights([{"kind": LIGHT_DIRECTIONAL, "radiance": (2, 2, 2),
+                           "direction": direction}])
+    tri = np.array([[[-1, 0, -1], [-1, 0, 1], [1, 0, 1]], [[-1, 0, -1], [1, 0, 1], [1, 0, -1]]])
+    above = CameraSpec(np.array([0, 1, 1]) / math.sqrt(2), 40.0, 30.0, 0.1, 100.0)
+    scene = make_scene(tri_vertices=tri, materials=floor.materials, lights=lights,
+                       camera=above, mesh_names=["floor"], mesh_ranges=[(0, 2)])
+    cam = resized(place(scene, 800, 600), 8, 6)
+    image = np.asarray(mi.render(hm.load_scene(scene, cam, max_depth=1), spp=4))
+    expected = 0.7 / math.pi * 2 * cos  # white floor ρ = 0.7, radiance 2
+    inside = np.isclose(image, expected, rtol=1e-5).all(axis=2)  # edge pixels: partly floor
+    assert inside.sum() >= 10 and image.max() <= expected * (1 + 1e-5)
+
+
 def test_hemisphere_light_is_seen_only_by_light_sampling(tmp_path: Path):
     """A white floor under the y > 0 sky reflects radiance L (ρ = 1: ∫ L cos/π = L); the
     floor's underside and a camera ray into the sky see black."""

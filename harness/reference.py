@@ -1,0 +1,214 @@
+"""Mitsuba references with per-pixel moments, cached on disk as EXR.
+
+`reference(scene, camera, config)` is the expected image of `config` on `scene` with its
+noise: the `path` integrator wrapped in cs184_moment (harness.mitsuba_plugins; Mitsuba's
+own `moment` squares XYZ, not RGB), `max_depth = m + 1`, the difference of two renders for
+bounce-m-only configs and the scene without delta lights for hemisphere sampling (both
+per harness.configs.mitsuba_meaning).
+
+Each Mitsuba render ("component") is cached on its own, keyed by a sha256 of the exported
+scene (scene.xml + PLY bytes + export.json: camera, resolution and depth are in there),
+spp, seed, chunking, Mitsuba's version and variant.  Light samples, roulette and adaptive
+sampling change only *our* estimator, not the expectation, so configs that differ only in
+those share one reference.  The key and the exported folder need no live mi.Scene, so a
+task for another process can be built from them alone.
+
+Large spp are rendered in chunks of at most CHUNK_LANES samples (bounded memory, progress);
+chunk c uses its own seed, and the moments combine as spp-weighted means, exact because
+every chunk gives every pixel the same number of samples.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from harness.configs import mitsuba_meaning
+from harness.mitsuba import (
+    EXPORT_FORMAT,
+    Export,
+    build_export,
+    import_mitsuba,
+    load_export,
+    mitsuba_variant,
+    mitsuba_version,
+)
+from renderer import fsutil
+from renderer.camera import Camera
+from renderer.config import Config
+from renderer.result import RenderResult
+from renderer.scene import Scene
+
+CACHE_FORMAT = 1
+CHUNK_LANES = 1 << 21  # samples per mi.render call: memory stays near 1 GiB
+CHANNELS = ("R", "G", "B", "m2.R", "m2.G", "m2.B")
+
+Progress = Callable[[int, int], None]  # (samples per pixel done, total)
+
+
+def _seed32(*parts) -> int:
+    digest = hashlib.sha256(json.dumps(parts).encode()).digest()
+    return int.from_bytes(digest[:4], "little")
+
+
+def component_seed(seed: int, index: int) -> int:
+    """Seed of component `index` of a reference: the config's seed for the first, a
+    derived one for the second of a difference, so that the two are independent."""
+    return int(seed) if index == 0 else _seed32("component", int(seed), index)
+
+
+def chunk_plan(spp: int, width: int, height: int) -> list[int]:
+    """Samples per pixel of each mi.render call."""
+    per = max(1, min(int(spp), CHUNK_LANES // max(1, width * height)))
+    full, rest = divmod(int(spp), per)
+    return [per] * full + ([rest] if rest else [])
+
+
+def cache_key(export: Export, spp: int, seed: int, width: int, height: int) -> str:
+    """sha256 naming one cached component; computable without Mitsuba running."""
+    payload = {"cache_format": CACHE_FORMAT, "export_format": EXPORT_FORMAT,
+               "scene": export.digest(), "spp": int(spp), "seed": int(seed),
+               "chunks": chunk_plan(spp, width, height), "mitsuba": mitsuba_version(),
+               "variant": mitsuba_variant()}
+    return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
+
+
+def component_exports(scene: Scene, camera: Camera, config: Config
+                      ) -> list[tuple[Export, int, str]]:
+    """(export, seed, cache key) of every Mitsuba render `config` needs, in the order
+    whose first-minus-second is the expected image."""
+    meaning = mitsuba_meaning(config)
+    out = []
+    for i, depth in enumerate(meaning.depths):
+        seed = component_seed(config.seed, i)
+        ex = build_export(scene, camera, max_depth=depth - 1, integrator="moment",
+                          spp=config.spp, seed=seed,
+                          hide_delta_lights=meaning.drop_delta_lights)
+        out.append((ex, seed, cache_key(ex, config.spp, seed, camera.width, camera.height)))
+    return out
+
+
+def _checksum(arrays: dict[str, np.ndarray], meta: str) -> str:
+    h = hashlib.sha256(meta.encode())
+    for name in CHANNELS:
+        h.update(np.ascontiguousarray(arrays[name], dtype="<f4").tobytes())
+    return h.hexdigest()
+
+
+def write_entry(path: Path, m1: np.ndarray, m2: np.ndarray, meta: dict) -> None:
+    """EXR with channels R,G,B (mean) and m2.R/G/B (mean of squares); the header holds
+    the metadata and a sha256 of pixels + metadata."""
+    import OpenEXR
+
+    arrays = {name: np.ascontiguousarray(a, dtype=np.float32)
+              for name, a in zip(CHANNELS, [*np.moveaxis(m1, -1, 0), *np.moveaxis(m2, -1, 0)],
+                                 strict=True)}
+    meta_text = json.dumps(meta, sort_keys=True)
+    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage,
+              "cs184_meta": meta_text, "cs184_checksum": _checksum(arrays, meta_text)}
+    with fsutil.atomic_path(path) as tmp, OpenEXR.File(header, arrays) as f:
+        f.write(str(tmp))
+
+
+def read_entry(path: Path, key: str) -> tuple[np.ndarray, np.ndarray, dict] | None:
+    """(m1, m2, meta) of a cache entry, or None when it is missing, unreadable, for
+    another key, or fails its checksum."""
+    import OpenEXR
+
+    if not path.is_file():
+        return None
+    try:
+        with OpenEXR.File(str(path), separate_channels=True) as f:  # header dies with f
+            meta_text, stored = str(f.header()["cs184_meta"]), str(f.header()["cs184_checksum"])
+            arrays = {name: np.array(f.channels()[name].pixels, dtype=np.float32)
+                      for name in CHANNELS}
+        ok = stored == _checksum(arrays, meta_text)
+        meta = json.loads(meta_text)
+    except Exception:  # any damage (truncation, bad zip stream, missing attribute) is a miss
+        return None
+    if not ok or meta.get("key") != key:
+        return None
+    m1 = np.stack([arrays[c] for c in CHANNELS[:3]], axis=-1)
+    m2 = np.stack([arrays[c] for c in CHANNELS[3:]], axis=-1)
+    return m1, m2, meta
+
+
+def render_moments(folder: Path, spp: int, seed: int, width: int, height: int,
+                   progress: Progress | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Render an exported cs184_moment scene in chunks; returns float64 (m1, m2)."""
+    mi = import_mitsuba()
+    mi_scene = load_export(folder)
+    s1 = np.zeros((height, width, 3))
+    s2 = np.zeros((height, width, 3))
+    done = 0
+    for c, n in enumerate(chunk_plan(spp, width, height)):
+        image = np.asarray(mi.render(mi_scene, spp=n, seed=_seed32("chunk", seed, c)),
+                           dtype=np.float64)
+        s1 += n * image[..., 0:3]
+        s2 += n * image[..., 3:6]
+        done += n
+        if progress:
+            progress(done, spp)
+    return s1 / spp, s2 / spp
+
+
+def _component(export: Export, seed: int, key: str, config: Config, cache_dir: Path,
+               refresh: bool, progress: Progress | None) -> tuple[RenderResult, bool]:
+    path = cache_dir / f"{key}.exr"
+    entry = None if refresh else read_entry(path, key)
+    hit = entry is not None
+    if entry is None:
+        if path.exists() and not refresh:
+            print(f"harness.reference: cache entry {path.name} is damaged; re-rendering",
+                  file=sys.stderr)
+        folder = cache_dir / "scenes" / export.digest()[:24]
+        if refresh or not (folder / "export.json").is_file():
+            export.write(folder)
+        t0 = time.perf_counter()
+        m1, m2 = render_moments(folder, config.spp, seed, config.width, config.height,
+                                progress)
+        seconds = time.perf_counter() - t0
+        meta = {"key": key, "spp": config.spp, "seed": seed, "seconds": seconds,
+                "variant": mitsuba_variant(), "mitsuba": mitsuba_version(),
+                "scene_folder": folder.name, "config": config.key(),
+                "max_depth": export.meta["integrator"]["max_depth"]}
+        write_entry(path, m1, m2, meta)
+        entry = read_entry(path, key)  # what later hits will see: float32, checksummed
+        if entry is None:
+            raise OSError(f"{path}: cache entry unreadable right after writing it")
+    m1, m2, meta = entry
+    stats = {"seconds": float(meta["seconds"]), "cache_file": str(path),
+             "variant": meta["variant"], "spp": int(meta["spp"])}
+    return RenderResult.from_moments(m1, m2, int(meta["spp"]), stats), hit
+
+
+def reference(scene: Scene, camera: Camera, config: Config, *,
+              cache_dir: str | Path = ".cache/reference", refresh: bool = False,
+              progress: Progress | None = None) -> RenderResult:
+    """The Mitsuba reference of `config`: mean and per-pixel moments at config.spp.
+
+    stats: "cache" ("hit" when nothing was rendered), "seconds" (Mitsuba render time of
+    the components, as measured when they were rendered), "cache_files", "variant"."""
+    if (camera.width, camera.height) != (config.width, config.height):
+        raise ValueError(f"camera is {camera.width}×{camera.height}, config says "
+                         f"{config.width}×{config.height}")
+    cache_dir = Path(cache_dir)
+    parts = [_component(ex, seed, key, config, cache_dir, refresh, progress)
+             for ex, seed, key in component_exports(scene, camera, config)]
+    result = parts[0][0] if len(parts) == 1 else parts[0][0].minus(parts[1][0])
+    result.stats = {
+        "seconds": float(sum(r.stats["seconds"] for r, _ in parts)),
+        "cache": "hit" if all(hit for _, hit in parts) else "miss",
+        "cache_files": [r.stats["cache_file"] for r, _ in parts],
+        "variant": parts[0][0].stats["variant"],
+        "spp": config.spp,
+        "renderer": "mitsuba " + mitsuba_version(),
+        "components": len(parts),
+    }
+    return result
