@@ -237,6 +237,7 @@ class Export:
     def write(self, folder: str | os.PathLike) -> Path:
         """Write atomically file by file; export.json goes last and marks it complete."""
         folder = Path(folder)
+        (folder / "export.json").unlink(missing_ok=True)
         meshes = folder / "meshes"
         for name, data in self.files.items():
             fsutil.write_bytes(folder / name, data)
@@ -389,7 +390,7 @@ def build_export(scene: Scene, camera: Camera, *, max_depth: int | None = None,
          target=_vec(camera.position + camera.forward), up=_vec(camera.up))
     sampler = _sub(sensor, "sampler", type="independent")
     _sub(sampler, "integer", name="sample_count", value=int(spp))
-    _sub(sampler, "integer", name="seed", value=int(seed))
+    _sub(sampler, "integer", name="seed", value=int(seed) % 2**32)
     film = _sub(sensor, "film", type="hdrfilm")
     _sub(film, "integer", name="width", value=camera.width)
     _sub(film, "integer", name="height", value=camera.height)
