@@ -3,8 +3,8 @@
 `reference(scene, camera, config)` is the expected image of `config` on `scene` with its
 noise: the `path` integrator wrapped in cs184_moment (harness.mitsuba_plugins; Mitsuba's
 own `moment` squares XYZ, not RGB), `max_depth = m + 1`, the difference of two renders for
-bounce-m-only configs and the scene without delta lights for hemisphere sampling (both
-per harness.configs.mitsuba_meaning).
+bounce-m-only configs (harness.configs.mitsuba_meaning), and for hemisphere sampling the
+scene with only the lights a ray can hit (`hittable_lights_only`).
 
 Each Mitsuba render ("component") is cached on its own, keyed by a sha256 of the exported
 scene (scene.xml + PLY bytes + export.json: camera, resolution and depth are in there),
@@ -43,7 +43,7 @@ from renderer import fsutil
 from renderer.camera import Camera
 from renderer.config import Config
 from renderer.result import RenderResult
-from renderer.scene import Scene
+from renderer.scene import LIGHT_AREA, Lights, Scene
 
 CACHE_FORMAT = 1
 CHUNK_LANES = 1 << 21  # samples per mi.render call: memory stays near 1 GiB
@@ -79,11 +79,27 @@ def cache_key(export: Export, spp: int, seed: int, width: int, height: int) -> s
     return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
 
 
+def hittable_lights_only(scene: Scene) -> Scene:
+    """The scene as uniform hemisphere sampling (-H) sees it: only lights a ray can hit.
+
+    That drops the delta lights (DESIGN.md) and also CS184's InfiniteHemisphereLight: it
+    has no geometry and a hemisphere ray that misses everything returns black
+    (estimate_direct_lighting_hemisphere adds only the emission it hits; renderer.integrator
+    does the same), so an -H render of a sky-lit scene never sees the sky."""
+    keep = scene.lights.kind == LIGHT_AREA
+    fields = ("kind", "radiance", "position", "direction", "dim_x", "dim_y")
+    lights = Lights(*(getattr(scene.lights, f)[keep] for f in fields),
+                    names=[n for n, k in zip(scene.lights.names, keep, strict=False) if k])
+    return Scene(**{**scene.__dict__, "lights": lights})
+
+
 def component_exports(scene: Scene, camera: Camera, config: Config
                       ) -> list[tuple[Export, int, str]]:
     """(export, seed, cache key) of every Mitsuba render `config` needs, in the order
     whose first-minus-second is the expected image."""
     meaning = mitsuba_meaning(config)
+    if meaning.drop_delta_lights:
+        scene = hittable_lights_only(scene)
     out = []
     for i, depth in enumerate(meaning.depths):
         seed = component_seed(config.seed, i)

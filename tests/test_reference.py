@@ -138,11 +138,12 @@ def test_one_bounce_is_a_difference_of_independent_references(box, tmp_path):
     assert zero.stats["components"] == 1
 
 
-def test_hemisphere_reference_drops_delta_lights(tmp_path):
+def test_hemisphere_reference_keeps_only_lights_rays_can_hit(tmp_path):
+    """-H sees neither delta lights nor the sky light (no geometry: a miss is black)."""
     scene = small_box("all")
     cam = resized(place(scene, 800, 600), W, H)
     (ex, _, _), = hr.component_exports(scene, cam, CONFIG.with_(hemisphere=True))
-    assert sorted(m["kind"] for m in ex.meta["lights"]) == ["area", "hemisphere"]
+    assert [m["kind"] for m in ex.meta["lights"]] == ["area"]
     (ex, _, _), = hr.component_exports(scene, cam, CONFIG)
     assert len(ex.meta["lights"]) == 4
 
