@@ -1,0 +1,669 @@
+"""Bounding volume hierarchy over triangles and spheres, as flat arrays for numba.
+
+Build (`build_accel`) runs in numba over per-primitive boxes; three split rules:
+
+- "sah": binned surface-area heuristic (Wald, "On fast construction of SAH-based bounding
+  volume hierarchies", 2007), the default;
+- "homework": the CS184 Part 2 rule: the longest axis of the centroid box, split at the
+  mean centroid, halve the range when one side would be empty (all centroids equal);
+- "none": one leaf holding everything (brute force, the reference the tests compare to).
+
+Every rule stops at `max_leaf_size` primitives, as the homework does.  The binary tree
+the rule builds is then collapsed into a 4-wide one for traversal (each record opens its
+largest interior children until it has four), stored as 128-byte records holding the
+four child boxes in float32 (rounded outwards, so they still contain their primitives)
+next to the child links.  Traversal tests the four boxes at once with explicit
+<4 x double> vector code and visits the hit children nearest first.
+
+Primitive ids are 0..T−1 for the scene's triangles (Scene.tri_* order) and T..T+S−1 for its
+spheres.  Leaves address *slots*: the primitives re-stored in leaf order, so a leaf's data
+is contiguous; `prim_index` maps a slot back to its primitive id.
+
+Traversal (`closest_hit`, `any_hit`) is iterative with a fixed stack on the native
+stack; the build keeps the binary tree within `MAX_DEPTH` levels by switching to halving
+splits near that depth (only pathological inputs ever get there).  Primitive tests run
+in float64 and equal-t hits go to the smaller primitive id, so every tree returns
+exactly the brute-force answer, bit for bit.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+from llvmlite import ir
+from numba import carray, njit, prange, types
+from numba.core import cgutils
+from numba.extending import intrinsic
+
+from renderer.intersect import (
+    SPHERE_WIDTH,
+    TRI_WIDTH,
+    ray_sphere,
+    ray_triangle,
+    sphere_rows,
+    triangle_rows,
+)
+from renderer.scene import Scene
+
+MAX_DEPTH = 64  # the build never makes a deeper binary tree
+STACK = 3 * MAX_DEPTH + 8  # traversal stack: ≤ 3 pending siblings per level, + 4 spare
+SAH_BINS = 32
+METHODS = {"none": 0, "homework": 1, "sah": 2}
+# The slab test's far distance is scaled up by 1 + 2·γ₃ (Pharr, Jakob, Humphreys, PBRT 3e
+# §3.9.2) so that rounding never culls a box the ray really enters.
+_FAR_PAD = 1.0 + 2.0 * (3 * 2.0**-53) / (1 - 3 * 2.0**-53)
+
+
+class Accel(NamedTuple):
+    """A built BVH and the primitive data traversal reads.  P primitives, N nodes.
+
+    prim_data: float64 (P,9) in slot order: triangles (v0, e1, e2), spheres (c, r, 0…).
+    prim_index: int32 (P,) primitive id of each slot.  prim_slot: int32 (P,) the inverse.
+    tri_normals: float64 (T,9) per-corner unit normals n0, n1, n2 by triangle id.
+    material: int32 (P,) material id by primitive id.
+    node_box: float32 (R,8,4), one 128-byte record per 4-wide node: planes 0–5 (lo x, y,
+    z, hi x, y, z) of its four children's boxes, rounded outwards; an unused child has
+    an empty box (lo = +inf, hi = −inf).  node_link: int32 (R,8,4), the same memory:
+    [r, 6, j] is child j's record (or its leaf's first slot), [r, 7, j] is −1 for a
+    record or the leaf's slot count.  Record 0 is the root.
+    n_tri: T.  n_nodes, depth: nodes and levels below the root of the binary tree the
+    split rule built (the 4-wide records are that tree collapsed).
+    """
+
+    prim_data: np.ndarray
+    prim_index: np.ndarray
+    prim_slot: np.ndarray
+    tri_normals: np.ndarray
+    material: np.ndarray
+    node_box: np.ndarray
+    node_link: np.ndarray
+    n_tri: int
+    n_nodes: int
+    depth: int
+
+    @property
+    def n_prims(self) -> int:
+        return int(self.prim_index.shape[0])
+
+    @property
+    def n_records(self) -> int:
+        return int(self.node_box.shape[0])
+
+
+# ----------------------------------------------------------------------------- build
+
+
+@njit(cache=True)
+def _half_area(lx, ly, lz, hx, hy, hz):
+    ex, ey, ez = hx - lx, hy - ly, hz - lz
+    if ex < 0.0:  # empty box
+        return 0.0
+    return ex * ey + ey * ez + ez * ex
+
+
+@njit(cache=True)
+def _range_bounds(order, start, end, pmin, pmax, cent, out):
+    """out[0:6] = box of the primitives, out[6:12] = box of their centroids."""
+    for j in range(3):
+        out[j] = out[6 + j] = math.inf
+        out[3 + j] = out[9 + j] = -math.inf
+    for i in range(start, end):
+        p = order[i]
+        for j in range(3):
+            out[j] = min(out[j], pmin[p, j])
+            out[3 + j] = max(out[3 + j], pmax[p, j])
+            out[6 + j] = min(out[6 + j], cent[p, j])
+            out[9 + j] = max(out[9 + j], cent[p, j])
+
+
+@njit(cache=True, inline="always")
+def _bin(c, lo, scale):
+    """SAH bin of centroid coordinate c (the same expression for binning and partition)."""
+    return int(min((c - lo) * scale, SAH_BINS - 1.0))
+
+
+@njit(cache=True)
+def _partition_mean(order, start, end, cent, axis, split):
+    """Move primitives with centroid < split to the front; return the split point."""
+    i, j = start, end - 1
+    while i <= j:
+        if cent[order[i], axis] < split:
+            i += 1
+        else:
+            order[i], order[j] = order[j], order[i]
+            j -= 1
+    return i
+
+
+@njit(cache=True)
+def _partition_bin(order, start, end, cent, axis, lo, scale, split_bin):
+    """Move primitives in SAH bins below split_bin to the front; return the split point."""
+    i, j = start, end - 1
+    while i <= j:
+        if _bin(cent[order[i], axis], lo, scale) < split_bin:
+            i += 1
+        else:
+            order[i], order[j] = order[j], order[i]
+            j -= 1
+    return i
+
+
+@njit(cache=True)
+def _sah_split(order, start, end, pmin, pmax, cent, cb, counts, boxes, right_area,
+               right_count, acc):
+    """Binned SAH over the three axes; returns (axis, lo, scale, bin) of the cheapest
+    split or axis −1 when every centroid coincides."""
+    best_cost, best_axis, best_bin = math.inf, -1, 0
+    best_lo, best_scale = 0.0, 0.0
+    for axis in range(3):
+        lo, ext = cb[6 + axis], cb[9 + axis] - cb[6 + axis]
+        if not ext > 0.0:
+            continue
+        scale = SAH_BINS / ext
+        counts[:] = 0
+        for b in range(SAH_BINS):
+            for j in range(3):
+                boxes[b, j] = math.inf
+                boxes[b, 3 + j] = -math.inf
+        for i in range(start, end):
+            p = order[i]
+            b = _bin(cent[p, axis], lo, scale)
+            counts[b] += 1
+            for j in range(3):
+                boxes[b, j] = min(boxes[b, j], pmin[p, j])
+                boxes[b, 3 + j] = max(boxes[b, 3 + j], pmax[p, j])
+        # right-to-left sweep: suffix areas and counts
+        for j in range(3):
+            acc[j] = math.inf
+            acc[3 + j] = -math.inf
+        n = 0
+        for b in range(SAH_BINS - 1, 0, -1):
+            for j in range(3):
+                acc[j] = min(acc[j], boxes[b, j])
+                acc[3 + j] = max(acc[3 + j], boxes[b, 3 + j])
+            n += counts[b]
+            right_area[b] = _half_area(acc[0], acc[1], acc[2], acc[3], acc[4], acc[5])
+            right_count[b] = n
+        for j in range(3):
+            acc[j] = math.inf
+            acc[3 + j] = -math.inf
+        n = 0
+        for b in range(1, SAH_BINS):  # split between bins b−1 and b
+            for j in range(3):
+                acc[j] = min(acc[j], boxes[b - 1, j])
+                acc[3 + j] = max(acc[3 + j], boxes[b - 1, 3 + j])
+            n += counts[b - 1]
+            if n == 0 or right_count[b] == 0:
+                continue
+            cost = n * _half_area(acc[0], acc[1], acc[2], acc[3], acc[4], acc[5]) \
+                + right_count[b] * right_area[b]
+            if cost < best_cost:
+                best_cost, best_axis, best_bin = cost, axis, b
+                best_lo, best_scale = lo, scale
+    return best_axis, best_lo, best_scale, best_bin
+
+
+@njit(cache=True)
+def _choose_split(order, start, end, pmin, pmax, cent, cb, method, depth, scratch):
+    """Split point of order[start:end] (sorted in place), by the homework rule or SAH.
+
+    Falls back to halving when a side would be empty (all centroids coincide) and near
+    MAX_DEPTH, where halving bounds the levels still to come by log2(n)."""
+    n = end - start
+    mid = start
+    if depth + math.ceil(math.log2(n)) + 2 >= MAX_DEPTH:
+        pass
+    elif method == 1:
+        axis = 0
+        for j in range(1, 3):
+            if cb[9 + j] - cb[6 + j] > cb[9 + axis] - cb[6 + axis]:
+                axis = j
+        mean = 0.0
+        for i in range(start, end):
+            mean += cent[order[i], axis]
+        mid = _partition_mean(order, start, end, cent, axis, mean / n)
+    else:
+        counts, boxes, right_area, right_count, box_acc = scratch
+        axis, lo, scale, b = _sah_split(order, start, end, pmin, pmax, cent, cb,
+                                        counts, boxes, right_area, right_count, box_acc)
+        if axis >= 0:
+            mid = _partition_bin(order, start, end, cent, axis, lo, scale, b)
+    if mid in (start, end):
+        mid = start + n // 2
+    return mid
+
+
+@njit(cache=True)
+def _f32_down(x):
+    """The largest float32 ≤ x (boxes stored in float32 must still contain the prims)."""
+    y = np.float32(x)
+    return np.nextafter(y, np.float32(-np.inf)) if y > x else y
+
+
+@njit(cache=True)
+def _f32_up(x):
+    y = np.float32(x)
+    return np.nextafter(y, np.float32(np.inf)) if y < x else y
+
+
+@njit(cache=True)
+def _build(pmin, pmax, cent, method, max_leaf):
+    """Binary BVH over P primitive boxes, nodes depth first with siblings side by side.
+
+    Returns (order, bounds (N,6), child (N,), count (N,), depth): an interior node has
+    count −1 and children child, child+1; a leaf holds slots child..child+count−1."""
+    n_prim = pmin.shape[0]
+    order = np.arange(n_prim).astype(np.int32)
+    cap = max(2 * n_prim - 1, 1)
+    bounds = np.empty((cap, 6))
+    child = np.zeros(cap, np.int32)
+    count = np.zeros(cap, np.int32)
+    cb = np.empty(12)
+    scratch = (np.zeros(SAH_BINS, np.int64), np.empty((SAH_BINS, 6)), np.empty(SAH_BINS),
+               np.empty(SAH_BINS, np.int64), np.empty(6))
+    # work items (node, start, end, depth); depth first, so the stack never holds more
+    # than one pending sibling per level
+    stack = np.empty((2 * MAX_DEPTH + 4, 4), np.int64)
+    stack[0] = (0, 0, n_prim, 0)
+    sp, n_nodes, max_depth = 1, 1, 0
+    while sp > 0:
+        sp -= 1
+        node, start, end, depth = stack[sp]
+        max_depth = max(max_depth, depth)
+        _range_bounds(order, start, end, pmin, pmax, cent, cb)
+        bounds[node, :] = cb[:6]
+        n = end - start
+        if method == 0 or n <= max_leaf:
+            child[node], count[node] = start, n
+            continue
+        mid = _choose_split(order, start, end, pmin, pmax, cent, cb, method, depth, scratch)
+        c = n_nodes
+        n_nodes += 2
+        child[node], count[node] = c, -1
+        stack[sp] = (c + 1, mid, end, depth + 1)
+        stack[sp + 1] = (c, start, mid, depth + 1)
+        sp += 2
+    return order, bounds[:n_nodes], child[:n_nodes], count[:n_nodes], max_depth
+
+
+@njit(cache=True)
+def _set_child(box, link, rec, j, bounds, b, ref, cnt):
+    """Store child j of record rec: binary node b's box (rounded outwards to float32,
+    structure-of-arrays) and its link (ref, cnt)."""
+    for a in range(3):
+        box[rec, a, j] = _f32_down(bounds[b, a])
+        box[rec, 3 + a, j] = _f32_up(bounds[b, 3 + a])
+    link[rec, 6, j] = ref
+    link[rec, 7, j] = cnt
+
+
+@njit(cache=True)
+def _collapse(bounds, child, count, box, link):
+    """Turn the binary tree into a 4-wide one: each record takes a node's children and
+    keeps opening its largest interior child until it has four.  Returns the number of
+    records.  Unused child slots get an empty box (lo = +inf, hi = −inf: never hit)."""
+    box[:, :3] = np.inf
+    box[:, 3:6] = -np.inf
+    link[:, 6:] = 0
+    if count[0] >= 0:  # the root is a leaf
+        _set_child(box, link, 0, 0, bounds, 0, child[0], count[0])
+        return 1
+    kids = np.empty(4, np.int64)
+    stack = np.empty((3 * MAX_DEPTH + 4, 2), np.int64)  # (binary node, record)
+    stack[0] = (0, 0)
+    sp, n_rec = 1, 1
+    while sp > 0:
+        sp -= 1
+        b, rec = stack[sp]
+        kids[0], kids[1] = child[b], child[b] + 1
+        nk = 2
+        while nk < 4:
+            best, best_area = -1, -1.0
+            for j in range(nk):
+                k = kids[j]
+                if count[k] < 0:
+                    area = _half_area(bounds[k, 0], bounds[k, 1], bounds[k, 2],
+                                      bounds[k, 3], bounds[k, 4], bounds[k, 5])
+                    if area > best_area:
+                        best, best_area = j, area
+            if best < 0:
+                break
+            k = kids[best]
+            kids[best], kids[nk] = child[k], child[k] + 1
+            nk += 1
+        for j in range(nk):
+            k = kids[j]
+            if count[k] >= 0:
+                _set_child(box, link, rec, j, bounds, k, child[k], count[k])
+            else:
+                _set_child(box, link, rec, j, bounds, k, n_rec, -1)
+                stack[sp] = (k, n_rec)
+                sp += 1
+                n_rec += 1
+    return n_rec
+
+
+def _aligned_records(n: int) -> np.ndarray:
+    """A float32 (n,8,4) array starting on a 64-byte boundary: a record is 2 cache lines."""
+    raw = np.empty(n * 32 + 16, np.float32)
+    skip = (-raw.ctypes.data % 64) // 4
+    return raw[skip:skip + n * 32].reshape(n, 8, 4)
+
+
+def build_accel(scene: Scene, method: str = "sah", max_leaf_size: int = 4) -> Accel:
+    """Build the BVH of all of `scene`'s triangles and spheres."""
+    if method not in METHODS:
+        raise ValueError(f"unknown BVH method {method!r}; choose one of {sorted(METHODS)}")
+    if max_leaf_size < 1:
+        raise ValueError(f"max_leaf_size must be >= 1, got {max_leaf_size}")
+    tv = scene.tri_vertices
+    n_tri = scene.n_triangles
+    data = np.zeros((n_tri + scene.n_spheres, TRI_WIDTH))
+    data[:n_tri] = triangle_rows(tv)
+    data[n_tri:, :SPHERE_WIDTH] = sphere_rows(scene.sphere_center, scene.sphere_radius)
+    r = scene.sphere_radius[:, None]
+    pmin = np.ascontiguousarray(np.concatenate([tv.min(axis=1), scene.sphere_center - r]))
+    pmax = np.ascontiguousarray(np.concatenate([tv.max(axis=1), scene.sphere_center + r]))
+    cent = 0.5 * (pmin + pmax)
+    order, bounds, child, count, depth = _build(pmin, pmax, cent, METHODS[method],
+                                                int(max_leaf_size))
+    box = _aligned_records(max(bounds.shape[0] // 2, 1))
+    link = box.view(np.int32)
+    n_rec = _collapse(bounds, child, count, box, link)
+    slot = np.empty_like(order)
+    slot[order] = np.arange(order.shape[0], dtype=np.int32)
+    return Accel(
+        prim_data=np.ascontiguousarray(data[order]),
+        prim_index=order,
+        prim_slot=slot,
+        tri_normals=np.ascontiguousarray(scene.tri_normals.reshape(n_tri, 9), np.float64),
+        material=np.ascontiguousarray(
+            np.concatenate([scene.tri_material, scene.sphere_material]), np.int32),
+        node_box=box[:n_rec],
+        node_link=link[:n_rec],
+        n_tri=n_tri,
+        n_nodes=int(bounds.shape[0]),
+        depth=int(depth),
+    )
+
+
+# ------------------------------------------------------------------------- traversal
+
+
+@intrinsic
+def _stack_array(typingctx, dtype, size):
+    """A fixed-size scratch array on the native stack: a pointer to `size` (a literal)
+    items of `dtype`, for `carray`.  Saves a heap allocation per ray."""
+    if not isinstance(size, types.IntegerLiteral):
+        return None
+    item = dtype.dtype
+
+    def codegen(context, builder, sig, args):
+        return cgutils.alloca_once(builder, context.get_value_type(item),
+                                   size=size.literal_value)
+
+    return types.CPointer(item)(dtype, size), codegen
+
+
+@njit(cache=True, inline="always")
+def _inverse(x):
+    """1/x with ±0 → ±inf, written so that no caller's error model adds a raise path."""
+    return 1.0 / x if x != 0.0 else math.copysign(math.inf, x)
+
+
+def splat_of(builder: ir.IRBuilder, vec_type: ir.VectorType, x: ir.Value) -> ir.Value:
+    """x in every lane of a vec_type."""
+    vec = ir.Constant(vec_type, ir.Undefined)
+    for lane in range(vec_type.count):
+        vec = builder.insert_element(vec, x, ir.Constant(ir.IntType(32), lane))
+    return vec
+
+
+@intrinsic
+def _slab4(typingctx, nb, cur, nx, ny, nz, ox, oy, oz, ix, iy, iz, tmin, tmax):
+    """Slab test of the four children of record `cur`, as 4-wide vector code.
+
+    numba leaves LLVM's SLP vectorizer off (it has miscompiled), so the four boxes are
+    tested with explicit <4 x double> instructions: each plane is one <4 x float> load,
+    widened to double.  nx, ny, nz are the planes (0–5: lo x, y, z, hi x, y, z) the ray
+    enters through.  Per lane this computes exactly what the scalar slab test would,
+    including the NaN rule: a NaN slab distance (the ray in a slab's plane, 0·inf) loses
+    every comparison and so is ignored, which only makes the test conservative.
+    Returns (hit mask: bit j set when child j is hit, entry distances t0…t3)."""
+    f64, i64 = types.float64, types.int64
+    ret = types.Tuple((i64, i64, i64, i64, i64, f64, f64, f64, f64))
+    sig = ret(nb, cur, nx, ny, nz, ox, oy, oz, ix, iy, iz, tmin, tmax)
+
+    def codegen(context, builder, sig, args):
+        aryty = sig.args[0]
+        ary = context.make_array(aryty)(context, builder, value=args[0])
+        shape = cgutils.unpack_tuple(builder, ary.shape)
+        strides = cgutils.unpack_tuple(builder, ary.strides)
+        intp = context.get_value_type(types.intp)
+
+        def index(k):
+            return context.cast(builder, args[k], sig.args[k], types.intp)
+
+        cur_i = index(1)
+        near = [index(2), index(3), index(4)]
+        far = [builder.sub(ir.Constant(intp, 3 + 2 * a), near[a]) for a in range(3)]
+        f4 = ir.VectorType(ir.FloatType(), 4)
+        d4 = ir.VectorType(ir.DoubleType(), 4)
+
+        def plane(p):
+            ptr = cgutils.get_item_pointer2(context, builder, ary.data, shape, strides,
+                                            aryty.layout, [cur_i, p, ir.Constant(intp, 0)])
+            return builder.fpext(builder.load(ptr, typ=f4, align=4), d4)
+
+        def splat(x):
+            return splat_of(builder, d4, x)
+
+        org = [splat(args[5]), splat(args[6]), splat(args[7])]
+        inv = [splat(args[8]), splat(args[9]), splat(args[10])]
+        tn = splat(args[11])
+        tf = splat(ir.Constant(ir.DoubleType(), math.inf))
+        for a in range(3):
+            t = builder.fmul(builder.fsub(plane(near[a]), org[a]), inv[a])
+            tn = builder.select(builder.fcmp_ordered(">", t, tn), t, tn)
+            t = builder.fmul(builder.fsub(plane(far[a]), org[a]), inv[a])
+            tf = builder.select(builder.fcmp_ordered("<", t, tf), t, tf)
+        tf = builder.fmul(tf, splat(ir.Constant(ir.DoubleType(), _FAR_PAD)))
+        tmax_v = splat(args[12])
+        tf = builder.select(builder.fcmp_ordered("<", tmax_v, tf), tmax_v, tf)
+        hit = builder.fcmp_ordered("<=", tn, tf)
+        # stack position of each lane: a hit child's is the number of hit children
+        # farther than it (ties broken by lane), so the nearest ends on top; a missed
+        # child's is past the top (n_hit + lane), where it is overwritten later
+        i64, i1 = ir.IntType(64), ir.IntType(1)
+        l4, b4 = ir.VectorType(i64, 4), ir.VectorType(i1, 4)
+        rank = ir.Constant(l4, [0, 0, 0, 0])
+        for r in (1, 2, 3):
+            perm = [(j + r) % 4 for j in range(4)]
+            order = ir.Constant(ir.VectorType(ir.IntType(32), 4), perm)
+            t_r = builder.shuffle_vector(tn, tn, order)
+            hit_r = builder.shuffle_vector(hit, hit, order)
+            before = ir.Constant(b4, [int(perm[j] < j) for j in range(4)])
+            farther = builder.or_(builder.fcmp_ordered(">", t_r, tn),
+                                  builder.and_(builder.fcmp_ordered("==", t_r, tn), before))
+            rank = builder.add(rank, builder.zext(builder.and_(farther, hit_r), l4))
+        n_hit = builder.zext(builder.ctpop(builder.bitcast(hit, ir.IntType(4))), i64)
+        past = builder.add(splat_of(builder, l4, n_hit), ir.Constant(l4, [0, 1, 2, 3]))
+        pos = builder.select(hit, rank, past)
+        lanes = [builder.extract_element(v, ir.Constant(ir.IntType(32), j))
+                 for v in (pos, tn) for j in range(4)]
+        return context.make_tuple(builder, sig.return_type, [n_hit, *lanes])
+
+    return sig, codegen
+
+
+@njit(cache=True, inline="always")
+def _push(stack_ref, stack_cnt, stack_t, pos, links, cur, j, t):
+    stack_ref[pos] = links[cur, 6, j]
+    stack_cnt[pos] = links[cur, 7, j]
+    stack_t[pos] = t
+
+
+@njit(cache=True, inline="always")
+def _traverse(acc, ox, oy, oz, dx, dy, dz, tmin, tmax, shadow, counters):
+    """Closest (or, with shadow, any) hit in [tmin, tmax]; returns (t, prim, b1, b2).
+
+    `cur` is the node being visited: a record (cnt −1) or a leaf's first slot (cnt its
+    size).  At a record all four child boxes are slab-tested; the hit ones are pushed
+    and sorted so the nearest is popped first, and a pending node whose entry distance
+    is beyond the closest hit so far is dropped when popped.  counters is None (that
+    compiled variant has no counting code) or an int64 array to which (nodes visited,
+    primitive tests) are added."""
+    nb, links = acc.node_box, acc.node_link
+    data, index, n_tri = acc.prim_data, acc.prim_index, acc.n_tri
+    ix, iy, iz = _inverse(dx), _inverse(dy), _inverse(dz)
+    # columns of the near planes (lo for a positive direction, hi for a negative one)
+    nx = 3 if ix < 0 else 0
+    ny = 4 if iy < 0 else 1
+    nz = 5 if iz < 0 else 2
+    best_t, best_prim, best_b1, best_b2 = tmax, -1, 0.0, 0.0
+    stack_ref = carray(_stack_array(np.int32, STACK), STACK)
+    stack_cnt = carray(_stack_array(np.int32, STACK), STACK)
+    stack_t = carray(_stack_array(np.float64, STACK), STACK)
+    sp, cur, cnt = 0, 0, -1
+    while True:
+        if counters is not None:
+            counters[0] += 1
+        if cnt >= 0:
+            if counters is not None:
+                counters[1] += cnt
+            for k in range(cur, cur + cnt):
+                pid = index[k]
+                if pid < n_tri:
+                    h, t, b1, b2 = ray_triangle(data, k, ox, oy, oz, dx, dy, dz, tmin, best_t)
+                else:
+                    h, t = ray_sphere(data, k, ox, oy, oz, dx, dy, dz, tmin, best_t)
+                    b1 = b2 = 0.0
+                if h and (t < best_t or best_prim < 0 or pid < best_prim):
+                    best_t, best_prim, best_b1, best_b2 = t, pid, b1, b2
+                    if shadow:
+                        return best_t, best_prim, best_b1, best_b2
+        else:
+            n_hit, p0, p1, p2, p3, t0, t1, t2, t3 = _slab4(
+                nb, cur, nx, ny, nz, ox, oy, oz, ix, iy, iz, tmin, best_t)
+            # hit children go to the stack sorted farthest first (nearest on top)
+            _push(stack_ref, stack_cnt, stack_t, sp + p0, links, cur, 0, t0)
+            _push(stack_ref, stack_cnt, stack_t, sp + p1, links, cur, 1, t1)
+            _push(stack_ref, stack_cnt, stack_t, sp + p2, links, cur, 2, t2)
+            _push(stack_ref, stack_cnt, stack_t, sp + p3, links, cur, 3, t3)
+            sp += n_hit
+        # pop the nearest pending node that can still hold a hit no farther than best_t
+        while sp > 0:
+            sp -= 1
+            if stack_t[sp] <= best_t:
+                cur, cnt = stack_ref[sp], stack_cnt[sp]
+                break
+        else:
+            break
+    if best_prim < 0:
+        return math.inf, -1, 0.0, 0.0
+    return best_t, best_prim, best_b1, best_b2
+
+
+@njit(cache=True, inline="always")
+def closest_hit(acc, ox, oy, oz, dx, dy, dz, tmin, tmax):
+    """Closest hit in [tmin, tmax]: (t, prim, b1, b2); a miss is (inf, −1, 0, 0)."""
+    return _traverse(acc, ox, oy, oz, dx, dy, dz, tmin, tmax, False, None)
+
+
+@njit(cache=True, inline="always")
+def any_hit(acc, ox, oy, oz, dx, dy, dz, tmin, tmax):
+    """Whether anything is hit in [tmin, tmax] (shadow rays: stops at the first hit)."""
+    return _traverse(acc, ox, oy, oz, dx, dy, dz, tmin, tmax, True, None)[1] >= 0
+
+
+@njit(cache=True, inline="always")
+def closest_hit_counted(acc, ox, oy, oz, dx, dy, dz, tmin, tmax, counters):
+    """`closest_hit` that also adds (nodes visited, primitive tests) into counters."""
+    return _traverse(acc, ox, oy, oz, dx, dy, dz, tmin, tmax, False, counters)
+
+
+@njit(cache=True)
+def prim_material(acc, prim):
+    return acc.material[prim]
+
+
+@njit(cache=True)
+def hit_normal(acc, prim, b1, b2, px, py, pz):
+    """Unit shading normal at a hit: the barycentric blend of the triangle's corner
+    normals, or the sphere's outward (p − c)/r."""
+    if prim < acc.n_tri:
+        n = acc.tri_normals
+        b0 = 1.0 - b1 - b2
+        nx = b0 * n[prim, 0] + b1 * n[prim, 3] + b2 * n[prim, 6]
+        ny = b0 * n[prim, 1] + b1 * n[prim, 4] + b2 * n[prim, 7]
+        nz = b0 * n[prim, 2] + b1 * n[prim, 5] + b2 * n[prim, 8]
+    else:
+        k = acc.prim_slot[prim]
+        d = acc.prim_data
+        nx, ny, nz = px - d[k, 0], py - d[k, 1], pz - d[k, 2]
+    ln = math.sqrt(nx * nx + ny * ny + nz * nz)
+    if ln == 0.0:
+        return 0.0, 0.0, 0.0
+    return nx / ln, ny / ln, nz / ln
+
+
+@njit(cache=True)
+def geometric_normal(acc, prim, px, py, pz):
+    """Unit geometric normal: e1 × e2 of the triangle (its winding decides the side), or
+    the sphere's outward normal."""
+    k = acc.prim_slot[prim]
+    d = acc.prim_data
+    if prim < acc.n_tri:
+        nx = d[k, 4] * d[k, 8] - d[k, 5] * d[k, 7]
+        ny = d[k, 5] * d[k, 6] - d[k, 3] * d[k, 8]
+        nz = d[k, 3] * d[k, 7] - d[k, 4] * d[k, 6]
+    else:
+        nx, ny, nz = px - d[k, 0], py - d[k, 1], pz - d[k, 2]
+    ln = math.sqrt(nx * nx + ny * ny + nz * nz)
+    if ln == 0.0:
+        return 0.0, 0.0, 0.0
+    return nx / ln, ny / ln, nz / ln
+
+
+# ------------------------------------------------------------------- batch functions
+
+
+@njit(cache=True, parallel=True)
+def trace_rays(acc, origins, dirs, tmin, tmax):
+    """Closest hits of N rays in parallel: (t (N,), prim (N,))."""
+    n = origins.shape[0]
+    t_out = np.empty(n)
+    p_out = np.empty(n, np.int32)
+    for i in prange(n):
+        t, p, _, _ = closest_hit(acc, origins[i, 0], origins[i, 1], origins[i, 2],
+                                 dirs[i, 0], dirs[i, 1], dirs[i, 2], tmin, tmax)
+        t_out[i], p_out[i] = t, p
+    return t_out, p_out
+
+
+@njit(cache=True, parallel=True)
+def occluded(acc, origins, dirs, tmin, tmax):
+    """`any_hit` for N rays in parallel: bool (N,)."""
+    n = origins.shape[0]
+    out = np.empty(n, np.bool_)
+    for i in prange(n):
+        out[i] = any_hit(acc, origins[i, 0], origins[i, 1], origins[i, 2],
+                         dirs[i, 0], dirs[i, 1], dirs[i, 2], tmin, tmax)
+    return out
+
+
+@njit(cache=True, parallel=True)
+def trace_rays_counted(acc, origins, dirs, tmin, tmax):
+    """`trace_rays` plus per-ray (nodes visited, primitive tests): int64 (N,2)."""
+    n = origins.shape[0]
+    t_out = np.empty(n)
+    p_out = np.empty(n, np.int32)
+    counts = np.zeros((n, 2), np.int64)
+    for i in prange(n):
+        t, p, _, _ = closest_hit_counted(acc, origins[i, 0], origins[i, 1], origins[i, 2],
+                                         dirs[i, 0], dirs[i, 1], dirs[i, 2], tmin, tmax,
+                                         counts[i])
+        t_out[i], p_out[i] = t, p
+    return t_out, p_out, counts
