@@ -34,16 +34,21 @@ The binary exits on what we reject with UserError (bad XML, `<up_axis>` other th
 X/Y/Z_UP, a dangling `url`/`target`, missing required elements, meshes that are not
 oriented manifolds, ...).  We also refuse inputs it would read as garbage (counts that do
 not match their data, indices past their sources, NaN/Inf, fov outside (0°, 180°), a
-non-positive radius), entity declarations (defusedxml), and scenes without a camera or
-without objects.  Where the binary mangles a construct that COLLADA defines, we follow the
-COLLADA 1.4 spec instead and say so at the spot; such scenes render as their author meant,
-not as the binary would.
+non-positive radius, numbers beyond float32 range, negative colours, microfacet alpha or
+IOR <= 0, zero-area lights), entity declarations (defusedxml), and scenes without a camera,
+without objects, or whose objects all lie in one point.  What the binary renders but is
+probably a mistake is a `SceneWarning`: no light (the image is black), a reflectance or
+transmittance above 1 (energy gain; the binary does not clamp it, neither do we).  Strings
+from the file are quoted at most 60 characters long and on one line.  Where the binary
+mangles a construct that COLLADA defines, we follow the COLLADA 1.4 spec instead and say
+so at the spot; such scenes render as their author meant, not as the binary would.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import re
 import warnings
 from collections import Counter
 from collections.abc import Callable, Iterator
@@ -86,6 +91,13 @@ UP_AXIS = {
 }
 DEFAULT_GREY = (0.5, 0.5, 0.5)
 MAX_NODE_DEPTH = 256
+F32_MAX = float(np.finfo(np.float32).max)  # the binary reads every number as float
+_UINT = re.compile(r"\s*[0-9]{1,15}\s*")  # ASCII digits; more than 10^15 of anything is absurd
+_SHOWN = 60  # characters of a string from the file that an error message quotes
+
+
+class SceneWarning(UserWarning):
+    """A scene the binary renders, but probably not as its author meant."""
 _KNOWN_INPUTS = ("VERTEX", "NORMAL", "TEXCOORD")
 
 
@@ -114,6 +126,29 @@ class _Reader:
     def error(self, what: str, where: str | None = None) -> UserError:
         return UserError(what, path=self.path, where=where)
 
+    def warn(self, what: str, where: str | None = None) -> None:
+        """A SceneWarning shown as one line, `FILE:0: SceneWarning: where: what`."""
+        warnings.warn_explicit(SceneWarning(str(UserError(what, where=where))), SceneWarning,
+                               self.path, 0)
+
+    def in_range(self, points: np.ndarray, what: str, where: str) -> np.ndarray:
+        """points, if every coordinate is finite and within float32 range."""
+        if not (np.abs(points) <= F32_MAX).all():
+            raise self.error(f"its transform sends {what} beyond ±3.4e38 (float32 range)",
+                             where)
+        return points
+
+    def colour(self, el: Element, where: str, what: str, most: float | None = 1.0
+               ) -> np.ndarray:
+        """An RGB colour: negative channels are an error; above `most` a warning."""
+        rgb = self.numbers(el, where, 3)
+        if (rgb < 0).any():
+            raise self.error(f"{what} ({_rgb(rgb)}) is negative", where)
+        if most is not None and (rgb > most).any():
+            self.warn(f"{what} ({_rgb(rgb)}) exceeds {most:g}: the surface gives off more "
+                      "light than it receives (the CS184 binary does not clamp it)", where)
+        return rgb
+
     def deref(self, el: Element, where: str) -> Element:
         """collada.cpp `get_element`'s indirection: an element with url="#id" stands for
         the element with that id."""
@@ -121,10 +156,12 @@ class _Reader:
         if url is None:
             return el
         if not url.startswith("#"):
-            raise self.error(f'<{el.tag} url="{url}"> is not a local reference "#id"', where)
+            raise self.error(f'<{el.tag} url="{_q(url)}"> is not a local reference "#id"',
+                             where)
         target = self.ids.get(url[1:])
         if target is None:
-            raise self.error(f'<{el.tag} url="{url}"> names no element in the file', where)
+            raise self.error(f'<{el.tag} url="{_q(url)}"> names no element in the file',
+                             where)
         return target
 
     def child(self, el: Element, query: str, where: str) -> Element | None:
@@ -155,6 +192,9 @@ class _Reader:
             values = values[:n]
         if dtype is np.float64 and not np.isfinite(values).all():
             raise self.error(f"<{el.tag}> holds NaN or Inf", where)
+        if dtype is np.float64 and (np.abs(values) > F32_MAX).any():
+            raise self.error(f"<{el.tag}> holds a number beyond ±3.4e38; the CS184 binary "
+                             "reads it as Inf", where)
         return values
 
     def scalar(self, el: Element, where: str) -> float:
@@ -196,7 +236,7 @@ class _Reader:
                              "Z_UP")
         text = el.text or ""
         if text not in UP_AXIS:
-            raise self.error(f"<up_axis> is {text!r}; the CS184 binary accepts exactly "
+            raise self.error(f"<up_axis> is '{_q(text)}'; the CS184 binary accepts exactly "
                              "X_UP, Y_UP or Z_UP", "<asset>")
         return UP_AXIS[text]
 
@@ -206,7 +246,11 @@ class _Reader:
         if depth > MAX_NODE_DEPTH:
             raise self.error(f"nodes nest deeper than {MAX_NODE_DEPTH} levels")
         for node in parent.findall("node"):
-            world = transform @ self.local_transform(node)
+            with np.errstate(over="ignore", invalid="ignore"):
+                world = transform @ self.local_transform(node)
+            if not np.isfinite(world).all():
+                raise self.error("its transform, composed with its parents', overflows to "
+                                 "Inf", _label(node))
             yield from self.walk(node, world, depth + 1)
             yield node, world
 
@@ -306,16 +350,19 @@ class _Reader:
                              "constant_attenuation", "linear_attenuation",
                              "quadratic_attenuation")}
         if kind not in required:
-            raise self.error(f"light type <{kind}> is not supported by the CS184 binary", where)
+            raise self.error(f"light type <{_q(kind)}> is not supported by the CS184 binary",
+                             where)
         for tag in required[kind]:
             self.scalar(self.need(kind_el, tag, where), where)
         if kind == "spot":
             return
-        radiance = self.numbers(self.need(kind_el, "color", where), where, 3)
+        radiance = self.colour(self.need(kind_el, "color", where), where, "<color>", None)
         row = {"radiance": radiance, "name": node.get("id") or light.get("id") or kind}
 
         def point(x, y, z) -> np.ndarray:
-            return (transform @ np.array([x, y, z, 1.0]))[:3]
+            with np.errstate(over="ignore", invalid="ignore"):
+                p = (transform @ np.array([x, y, z, 1.0]))[:3]
+            return self.in_range(p, "the light", _label(node))
 
         origin = point(0, 0, 0)
         if kind == "ambient":
@@ -329,8 +376,12 @@ class _Reader:
         else:
             direction = _unit(point(0, 0, -1) - origin,
                               self.error("its transform is singular", _label(node)))
+            dim_x, dim_y = point(-1, 0, 0) - origin, point(0, 1, 0) - origin
+            if not np.linalg.norm(np.cross(dim_x, dim_y)) > 0:
+                raise self.error("its transform collapses the area light to zero area",
+                                 _label(node))
             row.update(kind=LIGHT_AREA, position=origin, direction=direction,
-                       dim_x=point(-1, 0, 0) - origin, dim_y=point(0, 1, 0) - origin)
+                       dim_x=dim_x, dim_y=dim_y)
         self.lights.append(row)
 
     # --- geometry and materials ---------------------------------------------------------
@@ -352,10 +403,14 @@ class _Reader:
         centre = transform @ np.array([0.0, 0.0, 0.0, 1.0])
         if centre[3] == 0:
             raise self.error("its transform sends the sphere centre to infinity", _label(node))
-        scale = float(np.linalg.norm((transform @ np.array([1.0, 0.0, 0.0, 0.0]))[:3]))
-        if not scale > 0:
+        with np.errstate(over="ignore", invalid="ignore"):
+            scale = float(np.linalg.norm((transform @ np.array([1.0, 0.0, 0.0, 0.0]))[:3]))
+            centre = centre[:3] / centre[3]
+            radius = radius * scale
+        if not radius > 0:
             raise self.error("its transform scales the sphere to nothing", _label(node))
-        self.spheres.append((centre[:3] / centre[3], radius * scale, material))
+        self.in_range(np.array([*centre, radius]), "the sphere", _label(node))
+        self.spheres.append((centre, radius, material))
 
     def bound_material(self, node: Element) -> int:
         where = _label(node)
@@ -370,7 +425,7 @@ class _Reader:
         # The binary drops the first character of target, whatever it is (normally '#').
         material = self.ids.get(target[1:])
         if material is None:
-            raise self.error(f'<instance_material target="{target}"> names no element in '
+            raise self.error(f'<instance_material target="{_q(target)}"> names no element in '
                              "the file", where)
         return self.material_row(id(material), lambda: self.parse_material(material))
 
@@ -393,32 +448,37 @@ class _Reader:
             common = self.technique_common(effect)
             color = self.child(common, "phong/diffuse/color", where) if common is not None \
                 else None
-            reflectance = self.numbers(color, where, 3) if color is not None else DEFAULT_GREY
+            reflectance = (self.colour(color, where, "diffuse <color>") if color is not None
+                           else DEFAULT_GREY)
             return {"kind": MAT_DIFFUSE, "reflectance": reflectance, "name": name}
 
         where = _label(effect)
         row = None
         for bsdf in cgl:
-            def vec(tag: str, el: Element = bsdf) -> np.ndarray:
-                return self.numbers(self.need(el, tag, where), where, 3)
+            def vec(tag: str, most: float | None = 1.0, el: Element = bsdf) -> np.ndarray:
+                return self.colour(self.need(el, tag, where), where, f"<{tag}>", most)
 
-            def f32(tag: str, el: Element = bsdf) -> float:
-                return float(np.float32(self.scalar(self.need(el, tag, where), where)))
+            def f32(tag: str, positive: bool = False, el: Element = bsdf) -> float:
+                value = float(np.float32(self.scalar(self.need(el, tag, where), where)))
+                if positive and not value > 0:
+                    raise self.error(f"<{el.tag}> <{tag}> is {value:g}; it must be positive",
+                                     where)
+                return value
 
             if bsdf.tag == "emission":
-                row = {"kind": MAT_EMISSION, "emission": vec("radiance")}
+                row = {"kind": MAT_EMISSION, "emission": vec("radiance", None)}
             elif bsdf.tag == "mirror":
                 row = {"kind": MAT_MIRROR, "reflectance": vec("reflectance")}
             elif bsdf.tag == "microfacet":
-                row = {"kind": MAT_MICROFACET, "alpha": f32("alpha"), "eta": vec("eta"),
-                       "k": vec("k")}
+                row = {"kind": MAT_MICROFACET, "alpha": f32("alpha", True),
+                       "eta": vec("eta", None), "k": vec("k", None)}
             elif bsdf.tag == "refraction":
                 row = {"kind": MAT_REFRACTION, "transmittance": vec("transmittance"),
-                       "roughness": f32("roughness"), "ior": f32("ior")}
+                       "roughness": f32("roughness"), "ior": f32("ior", True)}
             elif bsdf.tag == "glass":
                 row = {"kind": MAT_GLASS, "transmittance": vec("transmittance"),
                        "reflectance": vec("reflectance"), "roughness": f32("roughness"),
-                       "ior": f32("ior")}
+                       "ior": f32("ior", True)}
         if row is None:
             raise self.error("its CGL technique names no BSDF (emission, mirror, glass, "
                              "refraction or microfacet)", where)
@@ -439,7 +499,7 @@ class _Reader:
             if inp.get("semantic") == "POSITION":
                 arr = sources.get((inp.get("source") or "")[1:])
                 if arr is None:
-                    raise self.error(f'<vertices> input source "{inp.get("source")}" is no '
+                    raise self.error(f'<vertices> input source "{_q(inp.get("source"))}" is no '
                                      "<float_array> source of this mesh", geom_where)
                 positions.append(self.float_array(arr, geom_where, 3))
         points = np.concatenate(positions) if positions else np.zeros((0, 3))
@@ -453,10 +513,11 @@ class _Reader:
             counts, idx = self.other_primitives(mesh, vertices, sources, geom_where)
         if len(counts) == 0 and len(points) == 0:
             return
-        world = np.c_[points, np.ones(len(points))] @ transform.T
-        if (world[:, 3] == 0).any():
-            raise self.error("its transform sends vertices to infinity", _label(node))
-        world = world[:, :3] / world[:, 3:]
+        with np.errstate(over="ignore", invalid="ignore"):
+            world = np.c_[points, np.ones(len(points))] @ transform.T
+            if (world[:, 3] == 0).any():
+                raise self.error("its transform sends vertices to infinity", _label(node))
+            world = self.in_range(world[:, :3] / world[:, 3:], "vertices", _label(node))
         prim = polylist if polylist is not None else mesh
         tv, tn = meshlib.build(world, counts, idx, path=self.path,
                                where=f"<{prim.tag}> in {geom_where}")
@@ -466,7 +527,7 @@ class _Reader:
         self.mesh_names.append(node.get("id") or node.get("name") or geom_where)
 
     def float_array(self, arr: Element, where: str, width: int) -> np.ndarray:
-        here = f'<float_array> "{arr.get("id")}" in {where}'
+        here = f'<float_array> "{_q(arr.get("id"))}" in {where}'
         values = self.numbers(arr, here).astype(np.float32).astype(np.float64)
         declared = self.count(arr, here)
         if declared != len(values):
@@ -478,9 +539,9 @@ class _Reader:
 
     def count(self, el: Element, where: str) -> int:
         text = el.get("count")
-        if text is None or not text.strip().isdigit():
-            raise self.error(f'<{el.tag}> has count="{text}"; it needs a non-negative integer',
-                             where)
+        if text is None or not _UINT.fullmatch(text):
+            raise self.error(f'<{el.tag}> has count="{_q(text)}"; it needs a non-negative '
+                             "integer below 10^15", where)
         return int(text)
 
     def inputs(self, prim: Element, vertices: Element, sources: dict,
@@ -494,14 +555,15 @@ class _Reader:
             if semantic is None or source is None:
                 raise self.error("an <input> lacks its semantic or source", where)
             text = inp.get("offset", "0")
-            if not text.strip().isdigit():
-                raise self.error(f'<input semantic="{semantic}"> has offset="{text}"', where)
+            if not _UINT.fullmatch(text):
+                raise self.error(f'<input semantic="{_q(semantic)}"> has offset="{_q(text)}"; '
+                                 "it needs a non-negative integer", where)
             highest = max(highest, int(text))
             if semantic == "VERTEX" and source[1:] != vertices.get("id"):
-                raise self.error(f'VERTEX input source "{source}" is not this mesh\'s '
+                raise self.error(f'VERTEX input source "{_q(source)}" is not this mesh\'s '
                                  "<vertices>", where)
             if semantic in ("NORMAL", "TEXCOORD") and source[1:] not in sources:
-                raise self.error(f'{semantic} input source "{source}" is no <float_array> '
+                raise self.error(f'{semantic} input source "{_q(source)}" is no <float_array> '
                                  "source of this mesh", where)
             if semantic in _KNOWN_INPUTS:
                 offsets[semantic] = int(text)
@@ -529,6 +591,9 @@ class _Reader:
         if (vcount < 0).any():
             raise self.error("<vcount> holds a negative size", where)
         p = self.numbers(p_el, where, dtype=np.int64)
+        if vcount.max(initial=0) > len(p):
+            raise self.error(f"<vcount> holds a size of {vcount.max()}, more than the "
+                             f"{len(p)} indices in <p>", where)
         need = int(vcount.sum()) * stride
         if len(p) != need:
             raise self.error(f"<p> holds {len(p)} indices; <vcount> and {stride} inputs need "
@@ -580,6 +645,9 @@ class _Reader:
         if not self.tri_vertices and not self.spheres:
             raise self.error("has no meshes or spheres; the CS184 binary cannot place its "
                              "camera on an empty scene")
+        if not self.lights:
+            self.warn("has no lights the CS184 binary renders (spot lights are dropped, "
+                      "emissive meshes emit nothing): the image is black")
         ranges, start = [], 0
         for tv in self.tri_vertices:
             ranges.append((start, start + len(tv)))
@@ -588,7 +656,7 @@ class _Reader:
         def cat(parts, shape, dtype=np.float64):
             return np.concatenate(parts) if parts else np.zeros(shape, dtype)
 
-        return make_scene(
+        scene = make_scene(
             tri_vertices=cat(self.tri_vertices, (0, 3, 3)),
             tri_normals=cat(self.tri_normals, (0, 3, 3)),
             tri_material=cat(self.tri_material, (0,), np.int32),
@@ -602,6 +670,11 @@ class _Reader:
             mesh_names=self.mesh_names,
             mesh_ranges=ranges,
         )
+        lo, hi = scene.bbox()
+        if not np.linalg.norm(hi - lo) > 0:
+            raise self.error("all its objects lie in one point; the CS184 binary cannot place "
+                             "its camera")
+        return scene
 
 
 def _parse_xml(path: Path) -> Element:
@@ -618,11 +691,13 @@ def _parse_xml(path: Path) -> Element:
         raise UserError(f"is not well-formed XML ({err})", path=where) from None
     except OSError as err:
         raise UserError(f"cannot be read: {err.strerror or err}", path=where) from None
+    except LookupError as err:  # an <?xml encoding=...?> Python does not know
+        raise UserError(f"is not readable XML ({err})", path=where) from None
     for el in root.iter():
         if isinstance(el.tag, str) and "}" in el.tag:
             el.tag = el.tag.split("}", 1)[1]
     if root.tag != "COLLADA":
-        raise UserError(f"is not a COLLADA file (root element <{root.tag}>)", path=where)
+        raise UserError(f"is not a COLLADA file (root element <{_q(root.tag)}>)", path=where)
     return root
 
 
@@ -661,7 +736,18 @@ def _label(el: Element) -> str:
     name = el.get("id") or el.get("name")
     kind = {"node": "node", "geometry": "geometry", "light": "light", "camera": "camera",
             "material": "material", "effect": "effect"}.get(el.tag, f"<{el.tag}>")
-    return f'{kind} "{name}"' if name else kind
+    return f'{kind} "{_q(name)}"' if name else _q(kind)
+
+
+def _q(text: object) -> str:
+    """A string from the file as a message quotes it: at most _SHOWN characters, one line."""
+    s = str(text)
+    s = s if len(s) <= _SHOWN else s[:_SHOWN] + "…"
+    return s if s.isprintable() else s.encode("unicode_escape").decode("ascii")
+
+
+def _rgb(rgb: np.ndarray) -> str:
+    return " ".join(f"{v:g}" for v in rgb)
 
 
 # --- command line -----------------------------------------------------------------------
@@ -696,9 +782,14 @@ def summary(scene: Scene, size: tuple[int, int] | None = None) -> str:
     return "\n".join(lines)
 
 
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # one line and exit 2 via run_cli, not usage + exit 2
+        raise UserError(message, where="command line")
+
+
 def main(argv: list[str]) -> int:
-    parser = argparse.ArgumentParser(prog="python -m renderer.collada",
-                                     description="Load a CS184 COLLADA scene and summarize it.")
+    parser = _Parser(prog="python -m renderer.collada",
+                     description="Load a CS184 COLLADA scene and summarize it.")
     parser.add_argument("scene", help="a .dae file in the CS184 dialect")
     parser.add_argument("-r", nargs=2, type=int, metavar=("W", "H"),
                         help="also show the camera the binary places for -r W H")

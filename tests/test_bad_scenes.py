@@ -1,5 +1,7 @@
 """Bad scene files: each gives one UserError line naming the file, the element and the
-problem, and the CLI turns it into exactly one stderr line and exit code 2."""
+problem, and the CLI turns it into exactly one stderr line and exit code 2.  Dubious but
+renderable scenes (WARN) load with one SceneWarning line each.  docs/robustness.md lists
+every case here (checked by tests/test_robustness.py)."""
 
 from __future__ import annotations
 
@@ -19,6 +21,8 @@ from cs184_dae import (
     mesh_geometry,
     minimal,
     node,
+    phong_effect,
+    point_light,
     sphere_geometry,
     write,
 )
@@ -47,6 +51,34 @@ def floor(**kw) -> str:
     return minimal(geometries=mesh_geometry("floor-mesh", *QUAD, **kw))
 
 
+def scaled_floor(*scales: str) -> str:
+    """The floor under nested nodes, each scaling by one of `scales`."""
+    inner = geometry_instance("#floor-mesh", "#floor-material")
+    for i, k in enumerate(reversed(scales)):
+        inner = node(f"s{i}", inner if i == 0 else "", f"<scale>{k} {k} {k}</scale>",
+                     "" if i == 0 else inner)
+    return minimal(nodes=inner + CAM_NODE + node("Lamp", '<instance_light url="#lamp"/>'))
+
+
+def area_light(matrix: str) -> str:
+    return minimal(lights=light("lamp", "<point><color>1 1 1</color>"
+                                "<constant_attenuation>1</constant_attenuation>"
+                                "<linear_attenuation>0</linear_attenuation>"
+                                "<quadratic_attenuation>0</quadratic_attenuation></point>",
+                                "<area><color>5 5 5</color></area>"),
+                   nodes=FLOOR_NODE + CAM_NODE
+                   + node("Lamp", '<instance_light url="#lamp"/>', matrix))
+
+
+def effect(inner: str) -> str:
+    return minimal(effects=cgl_effect("floor-effect", inner))
+
+
+GLASS = ("<glass><transmittance>{t}</transmittance><reflectance>1 1 1</reflectance>"
+         "<roughness>0</roughness><ior>{ior}</ior></glass>")
+MICROFACET = "<microfacet><alpha>{a}</alpha><eta>{eta}</eta><k>1 1 1</k></microfacet>"
+
+
 # name: (file text, fragments the one-line message must contain)
 BAD = {
     "truncated": (minimal()[:-200], ["not well-formed XML", "line 1"]),
@@ -70,7 +102,7 @@ BAD = {
                            ['<float_array> "floor-mesh-pos-array"', "count=1000000000000",
                             "holds 12 numbers"]),
     "absurd vcount": (floor().replace("<vcount>3 3", "<vcount>3 999999999999"),
-                      ["<p> holds 12 indices"]),
+                      ["size of 999999999999, more than the 12 indices"]),
     "nan position": (floor().replace(">-1 -1 0 1", ">nan -1 0 1"), ["NaN or Inf"]),
     "bad number": (floor().replace(">-1 -1 0 1", ">-1 -x 0 1"), ["not a number"]),
     "dangling geometry url": (minimal(nodes=node("floor", geometry_instance("#nope"))
@@ -121,6 +153,72 @@ BAD = {
                                 + CAM_NODE), ["nest deeper than 256"]),
     "short color": (minimal(lights=light("lamp", "<ambient><color>1 1</color></ambient>")),
                     ["<color> holds 2 numbers, needs at least 3"]),
+    "empty file": ("", ["not well-formed XML", "no element found"]),
+    "binary garbage": ("\x00\x01PK\x03\x04 not xml", ["not well-formed XML"]),
+    "unknown encoding": (minimal().replace('encoding="utf-8"', 'encoding="klingon"'),
+                         ["unknown encoding: klingon"]),
+    "parameter entity": (minimal(prolog='<!DOCTYPE x [<!ENTITY % p SYSTEM '
+                                        '"file:///etc/passwd"> %p;]>'), ["entity 'p'"]),
+    "count of 10^8 floats": (floor(array_count="100000000"),
+                             ["count=100000000 but holds 12 numbers"]),
+    "count of 5000 digits": (floor(array_count="1" * 5000),
+                             ['count="' + "1" * 60 + '…"', "non-negative integer"]),
+    "count not ascii digits": (floor(count="²"), ['<polylist> has count="²"']),
+    "offset not a number": (floor().replace('offset="1"', 'offset="one"'),
+                            ['<input semantic="NORMAL"> has offset="one"']),
+    "vcount past p": (floor().replace("<vcount>3 3", "<vcount>3 13"),
+                      ["<vcount> holds a size of 13, more than the 12 indices in <p>"]),
+    "radius beyond float32": (sphere_scene("1e39"), ['geometry "ball"', "<radius>",
+                                                     "beyond ±3.4e38"]),
+    "position beyond float32": (floor().replace(">-1 -1 0 1", ">-1e300 -1 0 1"),
+                                ['<float_array> "floor-mesh-pos-array"', "beyond ±3.4e38"]),
+    "fov beyond float32": (minimal(cameras=camera(xfov="1e300")), ['camera "cam"', "<xfov>",
+                                                                   "beyond ±3.4e38"]),
+    "transform sends vertices far": (scaled_floor("1e30", "1e30"),
+                                     ['node "s0"', "sends vertices beyond ±3.4e38"]),
+    "transforms overflow": (scaled_floor(*["1e38"] * 9),
+                            ["composed with its parents', overflows to Inf"]),
+    "collapsed to a point": (scaled_floor("0"), ["all its objects lie in one point"]),
+    "zero-area light": (area_light("<scale>0 1 1</scale>"),
+                        ['node "Lamp"', "collapses the area light to zero area"]),
+    "negative light colour": (minimal(lights=point_light(color="1 -2 1")),
+                              ['light "lamp"', "<color> (1 -2 1) is negative"]),
+    "negative reflectance": (minimal(effects=phong_effect("floor-effect", "-0.5 0.5 0.5")),
+                             ['material "floor-material"', "diffuse <color> (-0.5 0.5 0.5) "
+                              "is negative"]),
+    "negative emission": (effect("<emission><radiance>-1 0 0</radiance></emission>"),
+                          ['effect "floor-effect"', "<radiance> (-1 0 0) is negative"]),
+    "microfacet alpha 0": (effect(MICROFACET.format(a="0", eta="1 1 1")),
+                           ["<microfacet> <alpha> is 0; it must be positive"]),
+    "microfacet negative eta": (effect(MICROFACET.format(a="0.3", eta="-1 1 1")),
+                                ["<eta> (-1 1 1) is negative"]),
+    "glass ior 0": (effect(GLASS.format(t="1 1 1", ior="0")), ["<glass> <ior> is 0"]),
+    "long id is cut": (minimal(nodes=node("floor" + "x" * 500, geometry_instance("#nope"))
+                               + CAM_NODE), ['node "floorxxx', '…"', "names no element"]),
+    "newline in a url": (minimal(nodes=node("floor", geometry_instance("#no&#10;pe"))
+                                 + CAM_NODE), ['url="#no\\npe"']),
+}
+
+# name: (file text, fragment of the one SceneWarning the file gives; it still loads)
+WARN = {
+    "no light": (minimal(lights="", nodes=FLOOR_NODE + CAM_NODE), "has no lights",
+                 "the image is black"),
+    "only a spot light": (minimal(lights=light("lamp", "<spot><color>1 1 1</color>"
+                                               "<falloff_angle>45</falloff_angle>"
+                                               "<falloff_exponent>0</falloff_exponent>"
+                                               "<constant_attenuation>1</constant_attenuation>"
+                                               "<linear_attenuation>0</linear_attenuation>"
+                                               "<quadratic_attenuation>0"
+                                               "</quadratic_attenuation></spot>")),
+                          "has no lights", "spot lights are dropped"),
+    "reflectance above 1": (minimal(effects=phong_effect("floor-effect", "1.2 0.5 0.5")),
+                            'material "floor-material": diffuse <color> (1.2 0.5 0.5) exceeds 1',
+                            "does not clamp"),
+    "mirror above 1": (effect("<mirror><reflectance>2 2 2</reflectance></mirror>"),
+                       'effect "floor-effect": <reflectance> (2 2 2) exceeds 1',
+                       "does not clamp"),
+    "transmittance above 1": (effect(GLASS.format(t="1.5 1 1", ior="1.5")),
+                              "<transmittance> (1.5 1 1) exceeds 1", "does not clamp"),
 }
 
 
@@ -162,3 +260,49 @@ def test_module_cli_exit_code_and_stderr(tmp_path, name):
     lines = proc.stderr.splitlines()
     assert len(lines) == 1 and lines[0].startswith("renderer.collada: error: ")
     assert "Traceback" not in proc.stderr
+
+
+@pytest.mark.parametrize("name", sorted(WARN))
+def test_dubious_scene_loads_with_one_warning(tmp_path, name):
+    import warnings
+
+    text, *fragments = WARN[name]
+    path = write(tmp_path, text, "dubious.dae")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        collada.load(path)
+    shown = [w for w in caught if issubclass(w.category, collada.SceneWarning)]
+    assert len(shown) == 1 and len(caught) == 1, [str(w.message) for w in caught]
+    assert shown[0].filename == str(path)
+    message = str(shown[0].message)
+    assert "\n" not in message
+    for fragment in fragments:
+        assert fragment in message, (fragment, message)
+
+
+def test_warning_is_one_stderr_line_and_exit_0(tmp_path):
+    """`python -m renderer.collada dubious.dae`: the summary, and one line naming the file."""
+    path = write(tmp_path, WARN["no light"][0], "dark.dae")
+    proc = subprocess.run([sys.executable, "-m", "renderer.collada", str(path)], cwd=ROOT,
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0 and proc.stdout.startswith(str(path))
+    assert proc.stderr.splitlines() == [f"{path}:0: SceneWarning: has no lights the CS184 "
+                                        "binary renders (spot lights are dropped, emissive "
+                                        "meshes emit nothing): the image is black"]
+
+
+@pytest.mark.parametrize("argv", [[], ["a.dae", "b.dae"], ["-r", "4", "a.dae"]])
+def test_collada_cli_usage_error_is_one_line(capsys, argv):
+    assert run_cli(collada.main, argv) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and "error: command line: " in err[0]
+
+
+def test_external_dtd_is_not_loaded(tmp_path):
+    """A DOCTYPE naming an external DTD is not fetched: its entities stay undefined."""
+    (tmp_path / "ext.dtd").write_text('<!ENTITY zup "Z_UP">')
+    text = minimal(prolog=f'<!DOCTYPE COLLADA SYSTEM "{tmp_path / "ext.dtd"}">')
+    collada.load(write(tmp_path, text, "ok.dae"))
+    with pytest.raises(UserError, match="undefined entity &zup;"):
+        collada.load(write(tmp_path, text.replace("<up_axis>Z_UP", "<up_axis>&zup;"),
+                           "bad.dae"))
