@@ -1,17 +1,18 @@
 """The homework's BSDFs as scalar numba functions over one packed material table.
 
-Directions are in the local shading frame (z = shading normal).  Which way that normal
-points is the integrator's choice, made per material by `faces_viewer`:
-
-* diffuse, mirror, microfacet and emission are shaded on the side the ray arrives from
-  (the integrator flips the normal towards −ray before building the frame).  CS184's
-  `DiffuseBSDF::f` is the constant ρ/π and its `sample_f` draws the +z hemisphere of the
-  frame built from `isect.n` whatever side wo is on (bsdf.cpp, sampler.cpp), so in the
-  homework a surface is lit by what arrives on its normal's side; our flip gives the
-  same picture on every wall of a Cornell box however its normals were wound.  The Mitsuba
-  export must therefore wrap these BSDFs in `twosided`.
-* glass and refraction keep the geometric orientation: the sign of wo.z tells entering
-  (wo.z ≥ 0, outside, index 1 → ior) from leaving, as in CS184's `refract`.
+Directions are in the local shading frame: z is the hit's shading normal as stored (the
+interpolated vertex normal, the sphere's outward normal), never turned towards the ray.
+That is the staff solution's convention (libs/x64_linux/libpt31.so of the starter repo):
+`Triangle::intersect` stores b0·n1 + b1·n2 + b2·n3 and `Sphere::intersect` (p − o)/r without
+a flip, every estimator builds its frame from that normal with `make_coord_space`, and
+`estimate_direct_lighting_importance` drops light samples with wi.z < 0 and never looks at
+wo.z.  So a diffuse surface is lit by what arrives on its normal's side, cosine sampling and
+hemisphere sampling draw that side, and a viewer on either side sees the same radiance.
+Mitsuba's `diffuse` (one-sided) and `twosided diffuse` both agree with this wherever the
+viewer is on the normal's side (wo.z > 0 in the shading frame); they differ only for
+back-facing views.  Glass and refraction read the side from the sign of wo.z (entering when
+wo.z ≥ 0, as CS184's `refract`); mirror reflects about z on either side; the microfacet BRDF
+is zero unless wo.z > 0 and wi.z > 0 (CS184's `MicrofacetBSDF::f`).
 
 `sample` returns (wi, pdf, f) with the homework's conventions for delta BSDFs: pdf is
 the discrete probability of the chosen lobe and f carries the 1/|cos θi| that the
@@ -71,12 +72,6 @@ def material_table(materials: Materials) -> np.ndarray:
 @njit(cache=True, inline="always")
 def is_delta(kind: int) -> bool:
     return kind in (MAT_MIRROR, MAT_GLASS, MAT_REFRACTION)
-
-
-@njit(cache=True, inline="always")
-def faces_viewer(kind: int) -> bool:
-    """Whether the shading frame is flipped to the side the ray comes from."""
-    return kind != MAT_GLASS and kind != MAT_REFRACTION
 
 
 @njit(cache=True, inline="always")

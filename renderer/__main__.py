@@ -1,0 +1,84 @@
+"""`python -m renderer SCENE.dae [CS184 flags]`: render a scene the way the course binary
+does from its command line, and write the PNG with the binary's encoding.
+
+    python -m renderer scene.dae -s 64 -l 4 -m 5 -r 480 360 -f out.png
+    python -m renderer scene.dae -s 1024 -a 64 0.05 -f out.png     # also out_rate.png
+    python -m renderer scene.dae --shading normals -f normals.png  # Part 1 debug view
+    python -m renderer scene.dae -s 16 --exr out.exr               # HDR radiance
+
+Flags: those of the binary (-s -l -m -t -r -f -H -a -o, see renderer.config) plus --seed,
+--rr P (Russian-roulette termination probability), --exr PATH, --shading
+radiance|normals.  Without -f and --exr the PNG goes to ./SCENE.png.  One summary line at
+the end: time, rays, M rays/s.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from renderer.cli import run_cli
+from renderer.config import add_flags, from_namespace
+from renderer.errors import UserError
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # argparse would print its usage and exit(2)
+        raise UserError(message, where="command line")
+
+
+def parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="python -m renderer", description=__doc__.split("\n\n")[0],
+                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("scene", help="CS184 COLLADA scene (.dae)")
+    add_flags(p)
+    p.add_argument("-f", dest="output", help="PNG to write (CS184 encoding)")
+    p.add_argument("--exr", help="also write the HDR radiance as OpenEXR")
+    p.add_argument("--shading", choices=("radiance", "normals"), default="radiance",
+                   help="normals: the Part 1 debug image n·0.5 + 0.5")
+    return p
+
+
+def rate_path(png: Path) -> Path:
+    """NAME_rate.png next to NAME.png, as the binary names it."""
+    return png.with_name(png.stem + "_rate.png")
+
+
+def main(argv: list[str]) -> int:
+    args = parser().parse_args(argv)
+    config = from_namespace(args)
+    from renderer import collada, imageio
+    from renderer.render import render
+
+    scene = collada.load(args.scene)
+    png = Path(args.output) if args.output else None
+    if png is None and not args.exr:
+        png = Path(Path(args.scene).stem + ".png")
+    result = render(scene, config, shading=args.shading, progress=True)
+    written = []
+    if png is not None:
+        imageio.write_png(png, result.mean)
+        written.append(str(png))
+        if config.adaptive and args.shading == "radiance":
+            imageio.write_rate_png(rate_path(png), result.count, config.spp)
+            written.append(str(rate_path(png)))
+    if args.exr:
+        imageio.write_exr(args.exr, result.radiance)
+        written.append(args.exr)
+    print(summary(args.scene, config, result.stats, written))
+    return 0
+
+
+def summary(scene: str, config, stats: dict, written: list[str]) -> str:
+    rays = stats["camera_rays"] + stats["shadow_rays"] + stats["bounce_rays"]
+    line = (f"{Path(scene).name} {config}: {stats['seconds']:.2f} s, {rays / 1e6:.2f} M rays "
+            f"(camera {stats['camera_rays'] / 1e6:.2f}, shadow {stats['shadow_rays'] / 1e6:.2f},"
+            f" bounce {stats['bounce_rays'] / 1e6:.2f}), {stats['mrays_per_s']:.2f} M rays/s")
+    if stats["nan_count"]:
+        line += f", {stats['nan_count']} non-finite samples dropped"
+    return line + (f"; wrote {', '.join(written)}" if written else "")
+
+
+if __name__ == "__main__":
+    sys.exit(run_cli(main))

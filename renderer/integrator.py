@@ -1,0 +1,267 @@
+"""Light transport: the homework's Parts 3–4 as one iterative numba path tracer.
+
+The homework writes it recursively (`est_radiance_global_illumination` →
+`zero_bounce_radiance` + `at_least_one_bounce_radiance`); here the same estimator is a loop
+over path vertices j = 1 … m (m = `max_ray_depth`) carrying the throughput β:
+
+* j = 0: the emission the camera ray sees (`zero_bounce_radiance`), kept when
+  accumulating or when m = 0.
+* at vertex j of a non-delta BSDF: β · direct light (`one_bounce_radiance`: light
+  sampling, or uniform hemisphere sampling with `-H`), kept when accumulating or j = m
+  (`-o 0` keeps only the light that took exactly m bounces).
+* then a BSDF sample continues the path (always to vertex 2, later with Russian roulette
+  of termination probability q, β /= 1 − q).  The emission an indirect ray hits is NOT
+  added (the direct estimate at the previous vertex already counted it), except after a
+  delta BSDF (mirror, glass), whose direct estimate is zero: there the emission of the
+  next hit is added as this vertex's j-bounce light, as the homework does for Part 3-2.
+
+So m = 0 is emission only, m = 1 adds direct light, m = k has the paths of up to k
+bounces: Mitsuba's `path` with max_depth = m + 1.
+
+What emits: area lights (hit as geometry, see renderer.lights) and any material with a
+nonzero emission column (towards its shading normal's side), both one-sided.  The binary
+differs here (DESIGN.md, renderer.collada): its meshes of emission material emit nothing,
+and its area-light triangles show (L/A)·cos θ to camera rays and hemisphere samples.
+Hemisphere-sampled direct light sees exactly those emitters; light sampling sees the
+scene's lights.  Neither sees a miss: a ray that leaves the scene returns black (the
+infinite hemisphere light is reached by light sampling only).
+
+Russian roulette here has the fixed termination probability of Config.roulette (the
+homework write-ups use 0.35).  The staff solution (libpt31.so, at_least_one_bounce_radiance)
+continues with probability min(1, 10·Y(f)) of the sampled BSDF value instead, also divided
+out and also never before vertex 2; both are unbiased, only the noise differs.
+
+Random numbers: rand01(seed, pixel, sample, dim) with dim 0, 1 the position in the pixel
+and dims from 2 up drawn in a fixed order along the path, so the image does not depend on
+threads.
+"""
+
+from __future__ import annotations
+
+import math
+
+from numba import njit
+
+from renderer.accel import any_hit, closest_hit, hit_normal, prim_material
+from renderer.bsdf import C_EMIT, C_KIND, bsdf_f, bsdf_sample, is_delta
+from renderer.lights import L_N, L_RAD, hit_area_light, is_delta_light, sample_light
+from renderer.rng import rand01
+from renderer.sampling import INV_2PI, onb, to_local, to_world, uniform_hemisphere
+from renderer.scene import MAT_EMISSION
+
+INF = math.inf
+
+
+@njit(cache=True)
+def trace(acc, has_prims, lt, area_idx, ox, oy, oz, dx, dy, dz, tmin, tmax):
+    """Closest hit among the BVH's primitives and the area lights.
+
+    Returns (t, prim, b1, b2, light): prim ≥ 0 for a primitive, light ≥ 0 for an area
+    light (then prim = −1); both −1 on a miss."""
+    t, prim, b1, b2 = INF, -1, 0.0, 0.0
+    if has_prims:
+        t, prim, b1, b2 = closest_hit(acc, ox, oy, oz, dx, dy, dz, tmin, tmax)
+    light = -1
+    far = t if prim >= 0 else tmax
+    for k in range(area_idx.shape[0]):
+        i = area_idx[k]
+        tl = hit_area_light(lt, i, ox, oy, oz, dx, dy, dz, tmin, far)
+        if tl >= 0.0:
+            t, far, light, prim = tl, tl, i, -1
+    return t, prim, b1, b2, light
+
+
+@njit(cache=True)
+def occluded(acc, has_prims, lt, area_idx, ox, oy, oz, dx, dy, dz, tmin, tmax) -> bool:
+    """Shadow ray: is anything (primitive or area light) in [tmin, tmax]?"""
+    for k in range(area_idx.shape[0]):
+        if hit_area_light(lt, area_idx[k], ox, oy, oz, dx, dy, dz, tmin, tmax) >= 0.0:
+            return True
+    return has_prims and any_hit(acc, ox, oy, oz, dx, dy, dz, tmin, tmax)
+
+
+@njit(cache=True)
+def emitted(acc, mt, lt, prim, light, b1, b2, px, py, pz, dx, dy, dz):
+    """Radiance emitted towards −d by what a ray of direction d hit at p: an area light's
+    radiance on its front side, or a material's emission on the side its shading normal
+    faces (both one-sided, like Mitsuba's area emitter)."""
+    if light >= 0:
+        if dx * lt[light, L_N] + dy * lt[light, L_N + 1] + dz * lt[light, L_N + 2] < 0.0:
+            return lt[light, L_RAD], lt[light, L_RAD + 1], lt[light, L_RAD + 2]
+        return 0.0, 0.0, 0.0
+    if prim >= 0:
+        m = prim_material(acc, prim)
+        er, eg, eb = mt[m, C_EMIT], mt[m, C_EMIT + 1], mt[m, C_EMIT + 2]
+        if er == 0.0 and eg == 0.0 and eb == 0.0:
+            return 0.0, 0.0, 0.0
+        nx, ny, nz = hit_normal(acc, prim, b1, b2, px, py, pz)
+        if dx * nx + dy * ny + dz * nz < 0.0:
+            return er, eg, eb
+    return 0.0, 0.0, 0.0
+
+
+@njit(cache=True)
+def direct_importance(acc, has_prims, mt, lt, area_idx, ns_area, eps, m,
+                      px, py, pz, tx, ty, tz, bx, by, bz, nx, ny, nz,
+                      wox, woy, woz, seed, pixel, sample, dim):
+    """`estimate_direct_lighting_importance`: ns_area samples of every non-delta light,
+    one of every delta light, each weighted f·L·cos θ/pdf and kept if its shadow ray
+    (tmin = eps, tmax = dist − eps) is clear.  Returns (r, g, b, shadow_rays, dim)."""
+    lr = lg = lb = 0.0
+    shadow = 0
+    for i in range(lt.shape[0]):
+        ns = 1 if is_delta_light(int(lt[i, 0])) else ns_area
+        sr = sg = sb = 0.0
+        for _ in range(ns):
+            u1 = rand01(seed, pixel, sample, dim)
+            u2 = rand01(seed, pixel, sample, dim + 1)
+            dim += 2
+            wx, wy, wz, dist, pdf, er, eg, eb = sample_light(lt, i, px, py, pz, u1, u2)
+            if pdf <= 0.0 or (er == 0.0 and eg == 0.0 and eb == 0.0):
+                continue
+            wix, wiy, wiz = to_local(wx, wy, wz, tx, ty, tz, bx, by, bz, nx, ny, nz)
+            if wiz <= 0.0:
+                continue
+            fr, fg, fb = bsdf_f(mt, m, wox, woy, woz, wix, wiy, wiz)
+            if fr == 0.0 and fg == 0.0 and fb == 0.0:
+                continue
+            shadow += 1
+            if occluded(acc, has_prims, lt, area_idx, px, py, pz, wx, wy, wz, eps,
+                        dist - eps):
+                continue
+            s = wiz / pdf
+            sr += fr * er * s
+            sg += fg * eg * s
+            sb += fb * eb * s
+        lr += sr / ns
+        lg += sg / ns
+        lb += sb / ns
+    return lr, lg, lb, shadow, dim
+
+
+@njit(cache=True)
+def direct_hemisphere(acc, has_prims, mt, lt, area_idx, ns_area, eps, m,
+                      px, py, pz, tx, ty, tz, bx, by, bz, nx, ny, nz,
+                      wox, woy, woz, seed, pixel, sample, dim):
+    """`estimate_direct_lighting_hemisphere`: lights × ns_area uniform hemisphere rays
+    (the homework's count), each adding the emission it hits times f·cos θ/(1/2π).
+    Returns (r, g, b, rays, dim)."""
+    n = lt.shape[0] * ns_area
+    lr = lg = lb = 0.0
+    for _ in range(n):
+        u1 = rand01(seed, pixel, sample, dim)
+        u2 = rand01(seed, pixel, sample, dim + 1)
+        dim += 2
+        wix, wiy, wiz = uniform_hemisphere(u1, u2)
+        wx, wy, wz = to_world(wix, wiy, wiz, tx, ty, tz, bx, by, bz, nx, ny, nz)
+        t, prim, b1, b2, light = trace(acc, has_prims, lt, area_idx, px, py, pz,
+                                       wx, wy, wz, eps, INF)
+        if prim < 0 and light < 0:
+            continue
+        er, eg, eb = emitted(acc, mt, lt, prim, light, b1, b2, px + t * wx, py + t * wy,
+                             pz + t * wz, wx, wy, wz)
+        if er == 0.0 and eg == 0.0 and eb == 0.0:
+            continue
+        fr, fg, fb = bsdf_f(mt, m, wox, woy, woz, wix, wiy, wiz)
+        s = wiz / INV_2PI
+        lr += fr * er * s
+        lg += fg * eg * s
+        lb += fb * eb * s
+    if n > 0:
+        lr, lg, lb = lr / n, lg / n, lb / n
+    return lr, lg, lb, n, dim
+
+
+@njit(cache=True)
+def path_radiance(acc, has_prims, mt, lt, area_idx, max_depth, accumulate, roulette,
+                  hemisphere, ns_area, eps, seed, pixel, sample,
+                  ox, oy, oz, dx, dy, dz, tmin, tmax):
+    """Radiance along one camera ray: (r, g, b, shadow_rays, bounce_rays)."""
+    t, prim, b1, b2, light = trace(acc, has_prims, lt, area_idx, ox, oy, oz, dx, dy, dz,
+                                   tmin, tmax)
+    if prim < 0 and light < 0:
+        return 0.0, 0.0, 0.0, 0, 0
+    lr = lg = lb = 0.0
+    if accumulate or max_depth == 0:
+        lr, lg, lb = emitted(acc, mt, lt, prim, light, b1, b2, ox + t * dx, oy + t * dy,
+                             oz + t * dz, dx, dy, dz)
+    shadow = bounce = 0
+    br = bg = bb = 1.0
+    dim = 2
+    j = 1
+    while j <= max_depth and light < 0:
+        m = prim_material(acc, prim)
+        kind = int(mt[m, C_KIND])
+        if kind == MAT_EMISSION:
+            break
+        px, py, pz = ox + t * dx, oy + t * dy, oz + t * dz
+        nx, ny, nz = hit_normal(acc, prim, b1, b2, px, py, pz)
+        tx, ty, tz, bx, by, bz = onb(nx, ny, nz)
+        wox, woy, woz = to_local(-dx, -dy, -dz, tx, ty, tz, bx, by, bz, nx, ny, nz)
+        delta = is_delta(kind)
+        keep = accumulate or j == max_depth
+        if not delta and keep:
+            if hemisphere:
+                er, eg, eb, n, dim = direct_hemisphere(
+                    acc, has_prims, mt, lt, area_idx, ns_area, eps, m, px, py, pz,
+                    tx, ty, tz, bx, by, bz, nx, ny, nz, wox, woy, woz,
+                    seed, pixel, sample, dim)
+            else:
+                er, eg, eb, n, dim = direct_importance(
+                    acc, has_prims, mt, lt, area_idx, ns_area, eps, m, px, py, pz,
+                    tx, ty, tz, bx, by, bz, nx, ny, nz, wox, woy, woz,
+                    seed, pixel, sample, dim)
+            shadow += n
+            lr += br * er
+            lg += bg * eg
+            lb += bb * eb
+        if j == max_depth and not delta:
+            break
+        if j >= 2 and roulette > 0.0:
+            u = rand01(seed, pixel, sample, dim)
+            dim += 1
+            if u < roulette:
+                break
+            q = 1.0 / (1.0 - roulette)
+            br, bg, bb = br * q, bg * q, bb * q
+        u1 = rand01(seed, pixel, sample, dim)
+        u2 = rand01(seed, pixel, sample, dim + 1)
+        u3 = rand01(seed, pixel, sample, dim + 2)
+        dim += 3
+        wix, wiy, wiz, pdf, fr, fg, fb = bsdf_sample(mt, m, wox, woy, woz, u1, u2, u3)
+        if pdf <= 0.0:
+            break
+        w = abs(wiz) / pdf
+        br, bg, bb = br * fr * w, bg * fg * w, bb * fb * w
+        if br == 0.0 and bg == 0.0 and bb == 0.0:
+            break
+        dx, dy, dz = to_world(wix, wiy, wiz, tx, ty, tz, bx, by, bz, nx, ny, nz)
+        ox, oy, oz = px, py, pz
+        bounce += 1
+        t, prim, b1, b2, light = trace(acc, has_prims, lt, area_idx, ox, oy, oz,
+                                       dx, dy, dz, eps, INF)
+        if prim < 0 and light < 0:
+            break
+        if delta and keep:
+            er, eg, eb = emitted(acc, mt, lt, prim, light, b1, b2, ox + t * dx, oy + t * dy,
+                                 oz + t * dz, dx, dy, dz)
+            lr += br * er
+            lg += bg * eg
+            lb += bb * eb
+        j += 1
+    return lr, lg, lb, shadow, bounce
+
+
+@njit(cache=True)
+def normal_color(acc, has_prims, lt, area_idx, ox, oy, oz, dx, dy, dz, tmin, tmax):
+    """The homework's Part 1 debug view: n·0.5 + 0.5 of the shading normal as stored
+    (not turned towards the camera); black on a miss."""
+    t, prim, b1, b2, light = trace(acc, has_prims, lt, area_idx, ox, oy, oz, dx, dy, dz,
+                                   tmin, tmax)
+    if light >= 0:
+        return (lt[light, L_N] * 0.5 + 0.5, lt[light, L_N + 1] * 0.5 + 0.5,
+                lt[light, L_N + 2] * 0.5 + 0.5)
+    if prim < 0:
+        return 0.0, 0.0, 0.0
+    nx, ny, nz = hit_normal(acc, prim, b1, b2, ox + t * dx, oy + t * dy, oz + t * dz)
+    return nx * 0.5 + 0.5, ny * 0.5 + 0.5, nz * 0.5 + 0.5

@@ -1,0 +1,184 @@
+"""The render driver: pixels in parallel, per-pixel moments out (RenderResult).
+
+`render(scene, config)` places the camera as the CS184 binary does, builds the BVH, and
+runs one numba kernel over the pixels (`prange`, dynamically scheduled in small chunks so
+that expensive pixels do not stall a thread).  Each pixel takes `spp` camera rays at
+uniformly random positions in the pixel (one ray: the pixel centre, as the starter code's
+`raytrace_pixel` does), or, with adaptive sampling (Part 5), batches of
+`adaptive_batch` rays until 1.96·σ/√n ≤ tol·μ on luminance or spp is reached.
+
+A sample that comes out NaN or infinite is dropped (not counted in the pixel) and
+counted in stats["nan_count"], so it can never reach the image.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numba
+import numpy as np
+from numba import njit, prange
+
+from renderer.accel import Accel, build_accel
+from renderer.bsdf import material_table
+from renderer.camera import Camera, place
+from renderer.config import Config
+from renderer.integrator import normal_color, path_radiance
+from renderer.lights import light_table
+from renderer.raygen import camera_array, camera_ray
+from renderer.result import RenderResult
+from renderer.rng import rand01
+from renderer.sampling import luminance
+from renderer.scene import LIGHT_AREA, Scene
+
+EPS_REL = 1e-6  # ray-offset ε as a fraction of the scene's size (bounce and shadow rays)
+CHUNK = 16  # pixels per dynamically scheduled work item
+STAT_CAMERA, STAT_SHADOW, STAT_BOUNCE, STAT_NAN = 0, 1, 2, 3
+SHADINGS = ("radiance", "normals")
+
+
+@njit(cache=True, parallel=True)
+def _render_pixels(acc, has_prims, mt, lt, area_idx, cam, width, p0, p1,
+                   spp, batch, tol, max_depth, accumulate, roulette, hemisphere, ns_area,
+                   eps, seed, normals, out_sum, out_sq, out_count, out_stats):
+    """Render pixels p0 … p1−1 (row-major, top row first) into the output arrays."""
+    tmin, tmax = cam[-2], cam[-1]
+    for k in prange(p1 - p0):
+        pix = p0 + k
+        row, col = pix // width, pix % width
+        sr = sg = sb = qr = qg = qb = 0.0
+        s1 = s2 = 0.0
+        n = shadow = bounce = bad = 0
+        for s in range(spp):
+            if spp == 1:
+                u, v = 0.5, 0.5
+            else:
+                u, v = rand01(seed, pix, s, 0), rand01(seed, pix, s, 1)
+            ox, oy, oz, dx, dy, dz = camera_ray(cam, row, col, u, v)
+            if normals:
+                r, g, b = normal_color(acc, has_prims, lt, area_idx, ox, oy, oz, dx, dy, dz,
+                                       tmin, tmax)
+            else:
+                r, g, b, ns, nb = path_radiance(
+                    acc, has_prims, mt, lt, area_idx, max_depth, accumulate, roulette,
+                    hemisphere, ns_area, eps, seed, pix, s, ox, oy, oz, dx, dy, dz,
+                    tmin, tmax)
+                shadow += ns
+                bounce += nb
+            if not (math.isfinite(r) and math.isfinite(g) and math.isfinite(b)):
+                bad += 1
+                continue
+            sr += r
+            sg += g
+            sb += b
+            qr += r * r
+            qg += g * g
+            qb += b * b
+            n += 1
+            if batch > 0:
+                y = luminance(r, g, b)
+                s1 += y
+                s2 += y * y
+                if n % batch == 0 and n > 1:
+                    mu = s1 / n
+                    var = max(0.0, (s2 - s1 * s1 / n) / (n - 1))
+                    if 1.96 * math.sqrt(var / n) <= tol * mu:
+                        break
+        out_sum[pix, 0], out_sum[pix, 1], out_sum[pix, 2] = sr, sg, sb
+        out_sq[pix, 0], out_sq[pix, 1], out_sq[pix, 2] = qr, qg, qb
+        out_count[pix] = n
+        out_stats[pix, STAT_CAMERA] = n + bad
+        out_stats[pix, STAT_SHADOW] = shadow
+        out_stats[pix, STAT_BOUNCE] = bounce
+        out_stats[pix, STAT_NAN] = bad
+
+
+def scene_epsilon(scene: Scene) -> float:
+    """The ray-offset ε: EPS_REL times the larger of the scene's diagonal and its
+    largest coordinate (float64 rounding of hit points grows with both)."""
+    lo, hi = scene.bbox()
+    size = 0.0
+    if np.all(np.isfinite(lo)):
+        size = max(float(np.linalg.norm(hi - lo)), float(np.abs(np.concatenate([lo, hi])).max()))
+    if len(scene.lights):
+        size = max(size, float(np.abs(scene.lights.position).max()))
+    return EPS_REL * (size if size > 0 else 1.0)
+
+
+def render(scene: Scene, config: Config, *, accel: Accel | None = None,
+           camera: Camera | None = None, shading: str = "radiance",
+           progress: bool = False) -> RenderResult:
+    """Render `scene` with `config`.
+
+    accel: a prebuilt BVH of this scene (default: the SAH build).  camera: default
+    `renderer.camera.place(scene, width, height)`, the binary's placement.  shading:
+    "radiance" (light transport) or "normals" (the Part 1 debug image).  progress: a tqdm
+    bar over pixel rows, shown once a render has run for a second."""
+    if shading not in SHADINGS:
+        raise ValueError(f"unknown shading {shading!r}; choose one of {SHADINGS}")
+    start = time.perf_counter()
+    cam_obj = camera or place(scene, config.width, config.height)
+    width, height = cam_obj.width, cam_obj.height
+    acc = accel if accel is not None else build_accel(scene)
+    mt = material_table(scene.materials)
+    lt = light_table(scene.lights)
+    area_idx = np.flatnonzero(lt[:, 0] == LIGHT_AREA).astype(np.int64) if len(lt) else \
+        np.zeros(0, np.int64)
+    cam = camera_array(cam_obj)
+    npix = width * height
+    out_sum = np.zeros((npix, 3))
+    out_sq = np.zeros((npix, 3))
+    out_count = np.zeros(npix, np.int64)
+    out_stats = np.zeros((npix, 4), np.int64)
+    batch = config.adaptive_batch if config.adaptive else 0
+    args = (acc, acc.n_prims > 0, mt, lt, area_idx, cam, width)
+    params = (config.spp, batch, float(config.adaptive_tol), config.max_depth,
+              config.accumulate, float(config.roulette), config.hemisphere,
+              config.light_samples, scene_epsilon(scene), config.seed, shading == "normals",
+              out_sum, out_sq, out_count, out_stats)
+
+    threads_before = numba.get_num_threads()
+    if config.threads:
+        numba.set_num_threads(min(config.threads, numba.config.NUMBA_NUM_THREADS))
+    try:
+        rows_per_call = max(1, math.ceil(height / 100))
+        bar = _progress_bar(height, progress)
+        with numba.parallel_chunksize(CHUNK):
+            for r0 in range(0, height, rows_per_call):
+                r1 = min(height, r0 + rows_per_call)
+                _render_pixels(*args, r0 * width, r1 * width, *params)
+                if bar is not None:
+                    bar.update(r1 - r0)
+        if bar is not None:
+            bar.close()
+    finally:
+        numba.set_num_threads(threads_before)
+    seconds = time.perf_counter() - start
+
+    totals = out_stats.sum(axis=0)
+    rays = int(totals[STAT_CAMERA] + totals[STAT_SHADOW] + totals[STAT_BOUNCE])
+    stats = {
+        "seconds": seconds,
+        "camera_rays": int(totals[STAT_CAMERA]),
+        "shadow_rays": int(totals[STAT_SHADOW]),
+        "bounce_rays": int(totals[STAT_BOUNCE]),
+        "mrays_per_s": rays / seconds / 1e6 if seconds > 0 else 0.0,
+        "nan_count": int(totals[STAT_NAN]),
+        "threads": numba.get_num_threads() if not config.threads else
+        min(config.threads, numba.config.NUMBA_NUM_THREADS),
+    }
+    count = out_count.reshape(height, width)
+    extra = {}
+    if config.adaptive:
+        extra["rate"] = count / float(config.spp)
+    return RenderResult(out_sum.reshape(height, width, 3), out_sq.reshape(height, width, 3),
+                        count, stats, extra)
+
+
+def _progress_bar(rows: int, enabled: bool):
+    if not enabled:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=rows, unit="row", delay=1.0, leave=False, desc="render")
