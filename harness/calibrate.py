@@ -4,29 +4,49 @@ config looks like, including the noise at its spp and what the 8-bit PNG encodin
 A submission is one image; it carries no variance of its own.  `calibrate` renders the
 submission's config K times with our renderer and independent seeds (cached on disk, keyed by
 the scene's content, the config, K, the seeds and the renderer's source), and `null_model`
-turns those replicates into, per pixel and channel (R, G, B and Rec. 709 luminance Y):
+turns those replicates into, per pixel and channel (R, G, B and their Rec. 709-weighted sum Y):
+the null expectation of the submission's value g, the variance terms of g − E[g] (each a
+`harness.stats.VarianceTerm` for `block_test`), and the sensitivity m = dE[g]/dλ to a global
+radiance scale λ, so that Σ (g − E[g]) / Σ m over a region estimates its relative bias (clipped
+pixels carry no information about the scale and do not dilute the estimate).
 
-* the null expectation of the submission's decoded value g(code) and the variance terms of
-  (g − expectation), each a `harness.stats.VarianceTerm` ready for `block_test`;
-* the sensitivity m = dE[g]/dλ of that expectation to a global radiance scale λ, which is the
-  reference radiance where nothing clips and less where clipping censors the data.  Relative
-  biases are Σ diff / Σ m: clipped pixels carry no information about the scale and do not
-  dilute the estimate.
+The value g of a pixel is radiance.  A PNG code c is exactly the radiance interval
+[THRESHOLDS[c], THRESHOLDS[c+1]) (renderer.imageio): g is its midpoint, with the
+quantization variance w²/12 of a value spread uniformly over its width w; the clipped code 255
+is its lower bound THRESHOLDS[255] (censored).  An EXR's g is its float32 radiance.  The test
+stays in radiance, not on the tone scale, on purpose: E[g] on a concave tone scale depends on
+the noise level (Jensen), so a correct but noisier render (another estimator, other sampling
+choices) would read as "darker"; in radiance only clipping does that, and the replicates know
+how often a correct render clips.
 
-Ground truth is physics: each replicate is rescaled per pixel so that the replicates' mean
-equals the reference (Mitsuba) mean, X'_k = X_k · μ_ref / X̄, and only then encoded.  The
-replicates thus supply the *shape* of the noise at this spp, the reference its *centre*.
-Where nothing ever clips and the noise spans several codes this reduces to E[g] ≈ μ_ref; where
-everything clips E[g] = g(255) exactly and the pixel carries no information, as it should.
+Censoring: a clipped pixel is THRESHOLDS[255] in the submission and in every replicate that
+clips there, so the null expectation knows how often a correct render clips and a block is
+judged on all its pixels, clipped ones included, never on its unclipped ones alone.  The
+sensitivity m = E[X·[X unclipped]] is zero where a correct render always clips: such pixels
+carry no information about a bias, add nothing to Σ m, and a region made of them has no power
+(the grader then says `cannot tell`, too clipped).
 
-Variance of diff = g(submission) − Ê[g], four independent terms:
-1. the submission's own noise, Var[g(X')] over the replicates (dof K − 1);
-2. the noise of the estimated expectation, Var[g(X') − s·X'] / K (dof K − 1): the replicate
-   mean is pinned to μ_ref, so only the part of g that does not follow the scale remains;
-3. the reference's noise propagated through s = m / μ_ref, s²·Var[μ_ref] (dof n_ref − 1);
-4. a quantization floor (known, dof ∞): the variance is never taken below w²/12, the variance
-   of a value spread uniformly over its code interval of width w.  Without it a pixel whose
-   noise is far below one code (a smooth, nearly deterministic region) would get zero
+Ground truth is physics: the replicates supply the *shape* of the noise at this spp, the
+reference (Mitsuba) mean μ_ref its *centre*.  Per pixel, with X_k the replicates, X̄ their mean,
+
+    E[g] ≈ mean_k g(X_k) + s·(μ_ref − X̄),   s = Σ m / Σ X̄ over the pixel's block,
+
+a first-order move of the replicates' own E[g] from our mean to the reference's (s is the
+slope of E[g] in the radiance; pooled over the block so that it does not co-vary with the
+pixel's own X̄).  The estimate is unbiased for any such s when our renderer and the reference
+agree in expectation; s only has to be about right to carry a real difference between the
+two.  Moving the replicates themselves (rescaling each to mean μ_ref) would be wrong: pinning
+K samples to a given mean shrinks their spread, and a concave g then gets a biased
+expectation.
+
+Variance of g(submission) − Ê[g], four independent terms:
+1. the submission's own noise, Var[g(X)] over the replicates (dof K − 1);
+2. the noise of the estimated expectation, Var[g(X) − s·X] / K (dof K − 1): the part of the
+   replicates' mean that the correction s·(μ_ref − X̄) does not cancel;
+3. the reference's noise propagated through s, s²·Var[μ_ref] (dof n_ref − 1);
+4. a quantization floor (known, dof ∞): the submission's variance is never taken below w²/12,
+   that of a value spread uniformly over its code interval of width w.  Without it a pixel
+   whose noise is far below one code (a smooth, nearly deterministic region) would get zero
    variance from K replicates that all fell into one code, and a submission that falls into
    the neighbouring code — the same radiance to within rounding — would reject.
 """
@@ -56,12 +76,12 @@ DEFAULT_K = 16
 CHANNELS = ("R", "G", "B", "Y")
 ENCODINGS = ("png", "exr")
 
-# The value a code stands for: the midpoint of its radiance interval; the clipped code 255 is
+# The radiance a code stands for: the midpoint of its exact interval; the clipped code 255 is
 # a lower bound only and stands for that bound (the null model knows how often it occurs).
 CODE_VALUE = np.concatenate([(THRESHOLDS[:255] + THRESHOLDS[1:256]) / 2, [THRESHOLDS[255]]])
 # Squared width of each code's interval; code 255 (unbounded) borrows its neighbour's.
-_W = np.diff(THRESHOLDS[:256])
-CODE_WIDTH2 = np.concatenate([_W * _W, [_W[-1] ** 2]])
+_WIDTH = np.diff(THRESHOLDS[:256])
+CODE_WIDTH2 = np.concatenate([_WIDTH**2, [_WIDTH[-1] ** 2]])
 
 RenderFn = Callable[[Config], np.ndarray]   # config (with its seed) → (H,W,3) pixel means
 
@@ -182,65 +202,81 @@ def _our_renderer(scene: Scene, accel) -> RenderFn:
 
 @dataclass
 class NullModel:
-    """Per pixel, channels (R, G, B, Y) on the last axis: expected, the null E[g(code)];
-    sensitivity, dE[g]/dλ under a global radiance scale λ; terms, the variance terms of
-    g − expected; clip_prob (H,W,3), how often a correct render clips there; centre, the
-    radiance the replicates were pinned to."""
+    """Per pixel, channels (R, G, B, Y) on the last axis, in radiance: expected, the null
+    E[g]; sensitivity m, dE[g]/dλ under a global radiance scale λ; uncensored, what m would
+    be if nothing clipped; terms, the variance terms of g − expected; third, the third
+    cumulant of a submission's g (its k-statistic over the replicates: path-tracing noise is
+    right-skewed, see harness.grade); clip_prob (H,W,3), how often a correct render clips
+    there; centre, the reference radiance."""
 
     encoding: str
     expected: np.ndarray
     sensitivity: np.ndarray
+    uncensored: np.ndarray
     terms: list[VarianceTerm]
+    third: np.ndarray
     clip_prob: np.ndarray
     centre: np.ndarray
 
-    def scaled(self, factor: float) -> list[VarianceTerm]:
-        """The variance terms multiplied by factor (a submission noisier than ours)."""
-        return [VarianceTerm(t.var * factor, t.dof) for t in self.terms]
+
+def with_luminance(x: np.ndarray) -> np.ndarray:
+    """(..., 3) → (..., 4): R, G, B and their Rec. 709-weighted sum Y."""
+    x = np.asarray(x, dtype=np.float64)
+    return np.concatenate([x, (x @ LUMINANCE_WEIGHTS)[..., None]], axis=-1)
 
 
-def with_luminance(rgb: np.ndarray) -> np.ndarray:
-    """(..., 3) → (..., 4): R, G, B and Rec. 709 Y."""
-    rgb = np.asarray(rgb, dtype=np.float64)
-    return np.concatenate([rgb, (rgb @ LUMINANCE_WEIGHTS)[..., None]], axis=-1)
-
-
-def decode_values(codes: np.ndarray) -> np.ndarray:
+def code_values(codes: np.ndarray) -> np.ndarray:
     """uint8 codes → the radiance each stands for (CODE_VALUE), float64."""
     return CODE_VALUE[np.asarray(codes, dtype=np.uint8)]
 
 
+def _pooled_slope(m: np.ndarray, mean: np.ndarray, block: int) -> np.ndarray:
+    """s per pixel and channel: Σ m / Σ X̄ over the pixel's block (0 where dark).
+
+    Pooled over the block, s hardly co-varies with one pixel's own replicate mean X̄; a
+    per-pixel ratio would (a pixel whose replicates came out high gets a different slope),
+    and E[s·X̄] ≠ E[s]·E[X̄] would bias the expectation."""
+    from harness.stats import block_sum, upsample
+
+    num = upsample(block_sum(m, block), block, mean.shape[:2])
+    den = upsample(block_sum(mean, block), block, mean.shape[:2])
+    return np.divide(num, den, out=np.zeros_like(num), where=den > 0)
+
+
 def null_model(replicates: np.ndarray, centre: np.ndarray, centre_var: np.ndarray,
-               centre_dof: np.ndarray | float, encoding: str) -> NullModel:
+               centre_dof: np.ndarray | float, encoding: str, block: int = 8) -> NullModel:
     """The null model of a submission encoded as `encoding` ("png": CS184 8-bit PNG, "exr":
     float32 radiance) whose expectation is `centre` (H,W,3) radiance, known with variance
-    centre_var (of the mean) and dof centre_dof, from replicates (K,H,W,3)."""
+    centre_var (of the mean) and dof centre_dof, from replicates (K,H,W,3); block: the
+    side of the pixel blocks over which the slope s is pooled."""
     if encoding not in ENCODINGS:
         raise ValueError(f"unknown encoding {encoding!r}; use one of {ENCODINGS}")
     x = np.asarray(replicates, dtype=np.float64)
     k = x.shape[0]
     centre = np.asarray(centre, dtype=np.float64)
     mean = x.mean(axis=0)
-    pos = mean > 0
-    ratio = np.divide(centre, mean, out=np.zeros_like(centre), where=pos)
-    xp = np.where(pos, x * ratio, centre)                   # replicates pinned to the centre
     if encoding == "png":
-        codes = encode_cs184(xp)
-        g = CODE_VALUE[codes]
+        codes = encode_cs184(x)
+        g = code_values(codes)
         unclipped = codes < 255
         quant = CODE_WIDTH2[codes].mean(axis=0) / 12.0
-        clip_prob = 1.0 - unclipped.mean(axis=0)
         del codes
     else:
-        g = xp.astype(np.float32).astype(np.float64)
+        g = x.astype(np.float32).astype(np.float64)
         unclipped = np.ones(x.shape, dtype=bool)
         quant = np.zeros(centre.shape)
-        clip_prob = np.zeros(centre.shape)
-    m_rgb = (xp * unclipped).mean(axis=0)
-    s = np.divide(m_rgb, centre, out=np.ones_like(m_rgb), where=centre > 0)
-    g4, xs4 = with_luminance(g), with_luminance(xp * s)
+    # d E[g(λX)]/dλ at λ = 1: the radiance where it is recorded, 0 where it clips.
+    m_rgb = (x * unclipped).mean(axis=0)
+    clip_prob = 1.0 - unclipped.mean(axis=0)
+    del unclipped
+    s = _pooled_slope(m_rgb, mean, block)
+    expected = with_luminance(g.mean(axis=0) + s * (centre - mean))
+    g4, xs4 = with_luminance(g), with_luminance(x * s)
     w = LUMINANCE_WEIGHTS
     var_sub = g4.var(axis=0, ddof=1)
+    dev = g4 - g4.mean(axis=0)
+    third = (dev**3).sum(axis=0) * (k / ((k - 1) * (k - 2))) if k > 2 else np.zeros_like(dev[0])
+    del dev
     var_cal = (g4 - xs4).var(axis=0, ddof=1) / k
     sd_ref = s * np.sqrt(np.maximum(centre_var, 0.0))
     var_ref = np.concatenate([sd_ref**2, ((sd_ref @ w) ** 2)[..., None]], axis=-1)
@@ -250,5 +286,5 @@ def null_model(replicates: np.ndarray, centre: np.ndarray, centre_var: np.ndarra
              VarianceTerm(var_cal, float(k - 1)),
              VarianceTerm(var_ref, np.repeat(dof_ref[..., None], 4, axis=-1)),
              VarianceTerm(np.maximum(quant4 - var_sub, 0.0), np.inf)]
-    return NullModel(encoding, g4.mean(axis=0), with_luminance(m_rgb), terms, clip_prob,
-                     with_luminance(centre))
+    return NullModel(encoding, expected, with_luminance(m_rgb), with_luminance(mean), terms,
+                     third, clip_prob, with_luminance(centre))

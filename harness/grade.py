@@ -41,6 +41,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from scipy import special
 from scipy import stats as sps
 
 from harness.calibrate import (
@@ -48,11 +49,11 @@ from harness.calibrate import (
     Calibration,
     NullModel,
     calibrate,
-    decode_values,
+    code_values,
     null_model,
     with_luminance,
 )
-from harness.stats import BlockTest, VarianceTerm, adjust_pvalues, block_test
+from harness.stats import BlockTest, VarianceTerm, adjust_pvalues, block_sum, block_test
 from renderer.cli import run_cli
 from renderer.config import Config
 from renderer.errors import UserError
@@ -78,8 +79,9 @@ def default_block(width: int, height: int) -> int:
 
 @dataclass
 class Submission:
-    """A decoded submission: values (H,W,4) the radiance each pixel's code stands for
-    (R, G, B, Y), display (H,W,3) uint8 for the page, encoding "png" or "exr"."""
+    """A decoded submission: values (H,W,4) the radiance each pixel stands for (R, G, B, Y;
+    harness.calibrate.code_values for a PNG), display (H,W,3) uint8 for the page, encoding
+    "png" or "exr"."""
 
     path: Path
     encoding: str
@@ -117,7 +119,7 @@ def read_submission(path: str | Path, width: int, height: int) -> Submission:
         raise UserError(f"image is {w}×{h}, but the config renders {width}×{height} (-r)",
                         path=str(path))
     if encoding == "png":
-        return Submission(path, "png", with_luminance(decode_values(codes)), codes)
+        return Submission(path, "png", with_luminance(code_values(codes)), codes)
     if (image < 0).any():
         y, x = np.argwhere((image < 0).any(axis=-1))[0]
         raise UserError(f"negative radiance at pixel x={x}, y={y} (row 0 = top)",
@@ -178,27 +180,61 @@ class Family:
         return next((p for p in self.pooled if p.name == name), None)
 
 
+def skewed_pvalue(z: np.ndarray, gamma: np.ndarray) -> np.ndarray:
+    """Two-sided p-value of a standardized statistic z whose distribution has skewness gamma,
+    from the Pearson type III (a shifted, scaled Gamma) with that mean, variance and
+    skewness; normal where |gamma| is negligible."""
+    z, gamma = np.broadcast_arrays(np.asarray(z, float), np.asarray(gamma, float))
+    sign = np.where(gamma < 0, -1.0, 1.0)
+    zz, g = z * sign, np.abs(gamma)                 # mirror: always a right-skewed case
+    small = g < 1e-3
+    k = 4.0 / np.where(small, 1.0, g) ** 2
+    x = np.maximum(k + zz * np.sqrt(k), 0.0)
+    upper = np.where(small, sps.norm.sf(zz), special.gammaincc(k, x))
+    lower = np.where(small, sps.norm.cdf(zz), special.gammainc(k, x))
+    return np.minimum(1.0, 2.0 * np.minimum(upper, lower))
+
+
+def _skew_adjusted(bt: BlockTest, third_sum: np.ndarray) -> np.ndarray:
+    """Block p-values that respect the noise's skewness: the larger of Student's t p-value
+    and the Pearson III one.  A block mean of right-skewed pixel noise (fireflies) exceeds
+    +3σ more often than a normal one.  Measured on synthetic Gamma-distributed pixels (200
+    correct images each, α = 1%): at 4 spp of a relative variance 4–10 the false-alarm rate
+    drops from 2–2.5% to 0%; at 1 spp of relative variance 10 from 13.5% to 2.5%."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        total_sd = bt.se * np.maximum(bt.npix, 1)             # √Σ v, with the rtol floor
+        z = np.where(bt.se > 0, bt.estimate / bt.se, 0.0)
+        gamma = np.where(total_sd > 0, third_sum / total_sd**3, 0.0)
+    return np.where(bt.se > 0, np.maximum(bt.p, skewed_pvalue(z, gamma)), bt.p)
+
+
 def _pooled(name: str, label: str, diff: np.ndarray, terms: list[VarianceTerm],
-            ref: np.ndarray, mask: np.ndarray) -> Pooled | None:
+            third: np.ndarray, ref: np.ndarray, mask: np.ndarray) -> Pooled | None:
     if not mask.any():
         return None
     big = max(mask.shape)
     bt = block_test(diff, terms, ref=ref, block=big, mask=mask)
     est, se = bt.region_bias()
-    return Pooled(name, label, est, se, float(bt.p.ravel()[0]), pixels=int(mask.sum()))
+    p = _skew_adjusted(bt, block_sum(third, big, mask))
+    return Pooled(name, label, float(est), float(se), float(p.ravel()[0]),
+                  pixels=int(mask.sum()))
 
 
-def run_family(diff: np.ndarray, null: NullModel, terms: list[VarianceTerm], mask: np.ndarray,
-               regions: dict[str, tuple[str, np.ndarray]], block: int, alpha: float) -> Family:
-    """The whole family of tests of diff (H,W,4) = g(submission) − E[g]."""
+def run_family(diff: np.ndarray, null: NullModel, terms: list[VarianceTerm], third: np.ndarray,
+               mask: np.ndarray, regions: dict[str, tuple[str, np.ndarray]], block: int,
+               alpha: float) -> Family:
+    """The whole family of tests of diff (H,W,4) = g(submission) − E[g]; terms and third
+    (the submission's third cumulant per pixel) already scaled to the submission's noise."""
     m = null.sensitivity
     ty = _channel(terms, Y)
     blocks = block_test(diff[..., Y], ty, ref=m[..., Y], block=block, mask=mask, alpha=alpha)
+    blocks.p = _skew_adjusted(blocks, block_sum(third[..., Y], block, mask))
     pooled = [p for name, (label, rmask) in regions.items()
-              if (p := _pooled(name, label, diff[..., Y], ty, m[..., Y], mask & rmask))]
+              if (p := _pooled(name, label, diff[..., Y], ty, third[..., Y], m[..., Y],
+                               mask & rmask))]
     for c, cname in enumerate(("red", "green", "blue")):
         p = _pooled(cname, f"the {cname} channel", diff[..., c], _channel(terms, c),
-                    m[..., c], mask)
+                    third[..., c], m[..., c], mask)
         if p:
             pooled.append(p)
     tested = blocks.tested
@@ -272,7 +308,8 @@ class Grade:
             box = fam.blocks.bbox(rej)
             bias, se = fam.blocks.region_bias(rej)
             where = {"bbox": list(box), "location": _location(box, fam.blocks.shape),
-                     "blocks": int(rej.sum()), "relative_bias": bias, "relative_bias_se": se}
+                     "blocks": int(rej.sum()), "relative_bias": float(bias),
+                     "relative_bias_se": float(se)}
         return {"verdict": self.verdict, "p_value": self.p_value, "alpha": self.alpha,
                 "correction": "holm", "n_tests": fam.n_tests, "block": fam.blocks.block,
                 "summary": self.summary, "reason": self.reason, "regions": regions,
@@ -302,45 +339,61 @@ class Grader:
         self.candidates = list(candidates)
         self.mask = ~watermark_mask(h, w)
         self._nulls: dict[tuple[str, str], NullModel] = {}
-        lum = with_luminance(reference.mean)[..., Y]
-        lit = lum > 0
-        median = float(np.median(lum[lit & self.mask])) if (lit & self.mask).any() else 0.0
+        # Lit and shadowed halves are unions of blocks, split at the median block luminance
+        # of the calibration's mean image: not of the reference, whose noise is part of the
+        # test (selecting pixels where the reference came out high would bias the test).
+        from harness.stats import block_mean, upsample
+
+        lum = with_luminance(calibration.replicates.mean(axis=0))[..., Y]
+        blum = upsample(block_mean(lum, self.block, self.mask), self.block, (h, w))
+        lit = blum > 0
+        median = float(np.median(blum[lit])) if lit.any() else 0.0
         self.regions = {
             "whole": ("the whole image", np.ones((h, w), dtype=bool)),
-            "lit": ("lit regions (brighter half by ground-truth luminance)",
-                    lit & (lum >= median)),
-            "shadowed": ("shadowed regions (darker half by ground-truth luminance)",
-                         lit & (lum < median)),
+            "lit": ("lit regions (the brighter half of the blocks)", lit & (blum >= median)),
+            "shadowed": ("shadowed regions (the darker half of the blocks)",
+                         lit & (blum < median)),
         }
 
-    def null(self, encoding: str, candidate: Candidate | None = None) -> NullModel:
+    def null(self, encoding: str, candidate: Candidate | None = None,
+             scale: float | None = None) -> NullModel:
+        """The null model of a correct render (or of a candidate mistake, or of ground truth
+        times `scale`).  For a candidate the replicates are first multiplied, per pixel, by
+        candidate / reference mean, so that they sit near the candidate's mean with a
+        proportional spread and the first-order correction in null_model stays small."""
         key = (encoding, candidate.name if candidate else "")
-        if key not in self._nulls:
-            ref = candidate.reference() if candidate else self.reference
-            self._nulls[key] = null_model(self.calibration.replicates, ref.mean,
-                                          ref.mean_variance, np.maximum(ref.count - 1, 1),
-                                          encoding)
-        return self._nulls[key]
+        if scale is None and key in self._nulls:
+            return self._nulls[key]
+        ref = self.reference
+        mean, var, factor = ref.mean, ref.mean_variance, 1.0
+        if candidate is not None:
+            cand = candidate.reference()
+            mean, var = cand.mean, cand.mean_variance
+            factor = np.divide(mean, ref.mean, out=np.ones_like(mean), where=ref.mean > 0)
+        if scale is not None:
+            mean, var, factor = mean * scale, var * scale**2, factor * scale
+        reps = self.calibration.replicates
+        null = null_model(reps if np.all(factor == 1.0) else reps * factor, mean, var,
+                          np.maximum(ref.count - 1, 1), encoding, self.block)
+        if scale is None:
+            self._nulls[key] = null
+        return null
 
-    def _test(self, values: np.ndarray, null: NullModel, *, shift: np.ndarray | None = None
-              ) -> tuple[Family, np.ndarray]:
+    def _test(self, values: np.ndarray, null: NullModel) -> tuple[Family, np.ndarray]:
         diff = values - null.expected
-        if shift is not None:
-            diff = diff - shift
         ok = self.mask & np.isfinite(diff).all(axis=-1)
         rho = np.maximum(noise_ratio(diff, null.terms, ok, self.block), 1.0)
         terms = [VarianceTerm(t.var * rho, t.dof) for t in null.terms]
-        fam = run_family(diff, null, terms, ok, self.regions, self.block, self.alpha)
+        fam = run_family(diff, null, terms, null.third * rho**1.5, ok, self.regions,
+                         self.block, self.alpha)
         return fam, rho
 
     def grade(self, sub: Submission) -> Grade:
         null = self.null(sub.encoding)
         fam, rho = self._test(sub.values, null)
-        m = null.sensitivity[..., Y]
-        centre = null.centre[..., Y]
         keep = self.mask
-        light = float(centre[keep].sum())
-        censored = 1.0 - float(m[keep].sum()) / light if light > 0 else 0.0
+        light = float(null.uncensored[..., Y][keep].sum())
+        censored = 1.0 - float(null.sensitivity[..., Y][keep].sum()) / light if light else 0.0
         whole = fam.pooled_by_name("whole")
         z_crit = float(sps.norm.isf(self.alpha / (2 * max(fam.n_tests, 1))))
         mdb = z_crit * whole.se if whole and light > 0 else math.inf
@@ -376,16 +429,15 @@ class Grader:
     def explain(self, sub: Submission, fam: Family) -> dict | None:
         """Fit the submission against the expected images of known mistakes; the best one
         that leaves no rejection (and is not worse than a free global scale) is named."""
-        null = self.null(sub.encoding)
         whole = fam.pooled_by_name("whole")
         fits = []
-        if whole is not None and whole.se < math.inf:
-            beta = whole.estimate
-            sfam, _ = self._test(sub.values, null, shift=beta * null.sensitivity)
-            word = "dark" if beta < 0 else "bright"
+        if whole is not None and math.isfinite(whole.se) and whole.estimate > -1.0:
+            lam = 1.0 + whole.estimate
+            sfam, _ = self._test(sub.values, self.null(sub.encoding, scale=lam))
+            word = "dark" if lam < 1 else "bright"
             fits.append(("global_scale", sfam, 2.0,
-                         f"a global scale: the whole image is {abs(beta):.1%} too {word} "
-                         f"(×{1 + beta:.3f}), as from a missing Russian-roulette compensation "
+                         f"a global scale: the whole image is {abs(lam - 1):.1%} too {word} "
+                         f"(×{lam:.3f}), as from a missing Russian-roulette compensation "
                          f"(1/continuation probability) or a wrong pdf or π factor"))
         for cand in self.candidates:
             try:

@@ -1,0 +1,386 @@
+"""The grader: correct submissions are `consistent` at the stated false-alarm rate, known
+biases are `biased` and located, censoring and quantization are treated, bad inputs exit 2,
+and the outputs stay inside the output folder with every name escaped.
+
+Two layers.  The synthetic tests drive the decision logic with a known truth: the "renderer"
+is a per-pixel Gamma-distributed spp-mean around a known image (positive, skewed like a path
+tracer's), so the calibration, the reference and the submissions are all exact draws of a
+known model.  The integration tests grade real renders of the bundled scenes (and
+CBspheres_lambertian, CBbunny when the course scenes are present) against Mitsuba.
+
+False-alarm counts are compared with a binomial bound: at family-wise α per submission, n
+correct submissions give more than binom.ppf(1 − 1e-3, n, α) false alarms with probability
+≤ 1e-3 if the grader holds its α.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+
+import numpy as np
+import pytest
+from PIL import Image
+from scipy import stats as sps
+
+from harness.calibrate import (
+    Calibration,
+    calibrate,
+    calibration_key,
+    code_values,
+    null_model,
+    with_luminance,
+)
+from harness.grade import (
+    Candidate,
+    Grader,
+    Group,
+    Spec,
+    Submission,
+    exit_code,
+    main,
+    read_manifest,
+    read_submission,
+    safe_name,
+    write_report,
+)
+from renderer.cli import run_cli
+from renderer.config import Config
+from renderer.imageio import THRESHOLDS, encode_cs184, write_png, write_png8
+from renderer.result import RenderResult
+
+ALPHA = 0.01
+H, W = 48, 64
+SPP = 64
+
+
+def fa_bound(n: int, alpha: float = ALPHA) -> int:
+    return int(sps.binom.ppf(1 - 1e-3, n, alpha))
+
+
+# ----------------------------------------------------------------------------- synthetic
+
+def truth(kind: str = "smooth") -> np.ndarray:
+    yy, xx = np.mgrid[0:H, 0:W]
+    base = 0.05 + 0.25 * xx / W + 0.1 * np.sin(yy / 5.0) ** 2
+    if kind == "grey":
+        return np.repeat(base[..., None], 3, axis=-1)
+    return np.stack([base, 0.8 * base, 0.6 * base], axis=-1)
+
+
+def spp_mean(mu: np.ndarray, seed: int, spp: int = SPP, rel_var: float = 1.0) -> np.ndarray:
+    """The mean of spp samples of relative variance rel_var: μ·Gamma(k)/k, k = spp/rel_var.
+    Channels share one draw (one path carries all three), so a grey truth stays grey."""
+    k = spp / rel_var
+    g = np.random.default_rng(seed).gamma(k, 1.0 / k, size=mu.shape[:2])
+    return mu * g[..., None]
+
+
+def reference_of(mu: np.ndarray, spp: int = 1024, seed: int = 99,
+                 rel_var: float = 1.0) -> RenderResult:
+    m1 = spp_mean(mu, seed, spp, rel_var)
+    m2 = m1 * m1 + rel_var * mu * mu
+    return RenderResult.from_moments(m1, m2, spp)
+
+
+def calibration_of(mu: np.ndarray, k: int = 16, spp: int = SPP,
+                   rel_var: float = 1.0) -> Calibration:
+    reps = np.stack([spp_mean(mu, 10_000 + i, spp, rel_var) for i in range(k)])
+    return Calibration(Config(spp=spp, width=W, height=H), tuple(range(k)),
+                       reps.astype(np.float32), 0.0, "synthetic")
+
+
+def as_png(radiance: np.ndarray, path="sub.png") -> Submission:
+    codes = encode_cs184(radiance)
+    return Submission(path, "png", with_luminance(code_values(codes)), codes)
+
+
+def as_exr(radiance: np.ndarray, path="sub.exr") -> Submission:
+    r = radiance.astype(np.float32).astype(np.float64)
+    return Submission(path, "exr", with_luminance(r), encode_cs184(r))
+
+
+@pytest.fixture(scope="module")
+def synthetic():
+    mu = truth()
+    bounce_less = mu * (1.0 - 0.3 * np.linspace(0, 1, H))[:, None, None]
+    cand = Candidate("missing_bounce", "one bounce too few",
+                     lambda: reference_of(bounce_less, seed=5))
+    grader = Grader(reference_of(mu), calibration_of(mu), alpha=ALPHA, candidates=[cand])
+    return mu, bounce_less, grader
+
+
+def test_synthetic_correct_submissions_hold_alpha(synthetic):
+    mu, _, grader = synthetic
+    n = 60
+    verdicts = [grader.grade(as_png(spp_mean(mu, s))).verdict for s in range(n)]
+    verdicts += [grader.grade(as_exr(spp_mean(mu, 500 + s))).verdict for s in range(n)]
+    false_alarms = sum(v == "biased" for v in verdicts)
+    print(f"synthetic: {false_alarms} false alarms in {2 * n} correct submissions")
+    assert false_alarms <= fa_bound(2 * n)
+    assert verdicts.count("consistent") >= 2 * n - fa_bound(2 * n)
+
+
+@pytest.mark.parametrize("factor", [0.97, 1.03])
+def test_synthetic_scale_is_biased_with_its_size_and_cause(synthetic, factor):
+    mu, _, grader = synthetic
+    for make in (as_png, as_exr):
+        g = grader.grade(make(spp_mean(mu, 7) * factor))
+        assert g.verdict == "biased", g.summary
+        whole = g.family.pooled_by_name("whole")
+        assert abs(whole.estimate - (factor - 1)) < 4 * whole.se
+        assert g.cause and g.cause["name"] == "global_scale", g.summary
+        assert ("too dark" if factor < 1 else "too bright") in g.summary
+
+
+def test_synthetic_local_bias_is_located(synthetic):
+    mu, _, grader = synthetic
+    img = spp_mean(mu, 8)
+    img[H // 2:, : W // 2] *= 0.85                      # bottom-left quarter darker
+    g = grader.grade(as_png(img))
+    assert g.verdict == "biased"
+    d = g.to_dict()["differs"]
+    x0, y0, x1, y1 = d["bbox"]
+    assert y0 >= H // 2 - grader.block and x1 <= W // 2 + grader.block
+    assert d["relative_bias"] < -0.05 and d["location"] == "bottom-left"
+
+
+def test_synthetic_missing_bounce_names_the_cause(synthetic):
+    _, bounce_less, grader = synthetic
+    g = grader.grade(as_png(spp_mean(bounce_less, 9)))
+    assert g.verdict == "biased"
+    assert g.cause and g.cause["name"] == "missing_bounce", g.summary
+    assert "one bounce too few" in g.summary
+
+
+def test_synthetic_noisier_submission_is_not_called_biased(synthetic):
+    """A render at a quarter of the spp has 4× the variance; the grader sees it (noise
+    ratio), allows for it, and does not call it biased."""
+    mu, _, grader = synthetic
+    gs = [grader.grade(as_png(spp_mean(mu, 40 + s, spp=SPP // 4))) for s in range(10)]
+    assert all(g.verdict != "biased" for g in gs)
+    assert all(3.0 < g.noise_ratio < 5.5 for g in gs)
+    assert "noisier" in gs[0].summary
+
+
+def test_synthetic_too_noisy_cannot_tell():
+    mu = truth() * 0.05
+    spp, rel_var = 1, 30.0
+    grader = Grader(reference_of(mu, rel_var=rel_var), calibration_of(mu, spp=spp,
+                                                                      rel_var=rel_var))
+    g = grader.grade(as_png(spp_mean(mu, 3, spp=spp, rel_var=rel_var)))
+    assert g.verdict == "cannot tell", g.summary
+    assert g.reason.startswith("too noisy")
+    assert exit_code([g]) == 3
+
+
+def test_censoring_near_the_clip_is_not_judged_on_unclipped_pixels():
+    """Noisy pixels around the clip level: about a third of a correct render's codes are 255.
+    Judged on its unclipped pixels alone it would look far too dark; the grader keeps the
+    clipped ones as lower bounds and calls correct renders consistent."""
+    mu = np.full((H, W, 3), 0.6)
+    rel_var = 8.0
+    grader = Grader(reference_of(mu, rel_var=rel_var), calibration_of(mu, rel_var=rel_var))
+    naive, verdicts, clipped = [], [], []
+    for s in range(30):
+        img = spp_mean(mu, 100 + s, rel_var=rel_var)
+        sub = as_png(img)
+        unclipped = sub.display[..., 1] < 255
+        naive.append(img[..., 1][unclipped].mean() / 0.6 - 1)
+        clipped.append(1 - unclipped.mean())
+        verdicts.append(grader.grade(sub).verdict)
+    assert 0.2 < np.mean(clipped) < 0.5
+    assert np.mean(naive) < -0.05          # the trap is real: −5% or worse
+    assert sum(v == "biased" for v in verdicts) <= fa_bound(30)
+    # and a real bias there is still found, through the clip probability
+    g = grader.grade(as_png(spp_mean(mu, 7, rel_var=rel_var) * 0.9))
+    assert g.verdict == "biased", g.summary
+    whole = g.family.pooled_by_name("whole")
+    assert abs(whole.estimate + 0.1) < 4 * whole.se
+
+
+def test_fully_clipped_image_cannot_tell_too_clipped():
+    mu = truth() * 30.0                                  # everything far above the clip
+    grader = Grader(reference_of(mu), calibration_of(mu))
+    g = grader.grade(as_png(spp_mean(mu, 4)))
+    assert g.verdict == "cannot tell", g.summary
+    assert g.reason.startswith("too clipped")
+    assert g.censored_share > 0.9
+
+
+def test_quantization_floor_keeps_nearly_deterministic_images_consistent():
+    """Noise far below one code: K replicates mostly land in one code per pixel; without the
+    w²/12 floor a neighbouring code would reject."""
+    mu = truth()
+    rel_var = 1e-5
+    grader = Grader(reference_of(mu, rel_var=rel_var), calibration_of(mu, rel_var=rel_var))
+    verdicts = [grader.grade(as_png(spp_mean(mu, 200 + s, rel_var=rel_var))).verdict
+                for s in range(20)]
+    assert verdicts.count("biased") <= fa_bound(20)
+    g = grader.grade(as_png(spp_mean(mu, 3, rel_var=rel_var) * 0.97))
+    assert g.verdict == "biased"
+
+
+def test_null_model_interval_values_and_floor():
+    """A code stands for the midpoint of its radiance interval (255: its lower bound); a
+    deterministic pixel gets exactly the uniform quantization variance w²/12."""
+    x = np.full((4, 2, 2, 3), 0.2)
+    null = null_model(x, np.full((2, 2, 3), 0.2), np.zeros((2, 2, 3)), 100, "png")
+    c = int(encode_cs184(np.array([0.2]))[0])
+    lo, hi = THRESHOLDS[c], THRESHOLDS[c + 1]
+    assert lo <= 0.2 < hi
+    assert np.allclose(null.expected[..., 0], (lo + hi) / 2)
+    total = sum(t.var[..., 0] for t in null.terms)
+    assert np.allclose(total, (hi - lo) ** 2 / 12)
+    assert code_values(np.array([255], np.uint8))[0] == THRESHOLDS[255]
+    clipped = null_model(x * 10, np.full((2, 2, 3), 2.0), np.zeros((2, 2, 3)), 100, "png")
+    assert np.all(clipped.sensitivity == 0)
+    assert np.all(clipped.expected[..., :3] == THRESHOLDS[255])
+
+
+# ----------------------------------------------------------------------------- PNG forms
+
+def _png_forms(tmp_path, codes_rgb: np.ndarray) -> dict:
+    grey = codes_rgb[..., 0]
+    assert (codes_rgb == grey[..., None]).all()
+    paths = {}
+    paths["rgb"] = tmp_path / "rgb.png"
+    write_png8(paths["rgb"], codes_rgb)
+    paths["grey"] = tmp_path / "grey.png"
+    Image.fromarray(grey, mode="L").save(paths["grey"])
+    paths["rgba"] = tmp_path / "rgba.png"
+    rgba = np.concatenate([codes_rgb, np.full(grey.shape + (1,), 255, np.uint8)], axis=-1)
+    Image.fromarray(rgba, mode="RGBA").save(paths["rgba"])
+    paths["palette"] = tmp_path / "palette.png"
+    pal = Image.fromarray(grey, mode="P")
+    pal.putpalette(np.repeat(np.arange(256, dtype=np.uint8), 3).tolist())
+    pal.save(paths["palette"])
+    paths["grey16"] = tmp_path / "grey16.png"
+    Image.fromarray(grey.astype(np.uint16) * 257).save(paths["grey16"])
+    return paths
+
+
+def test_png_colour_types_grade_the_same(tmp_path):
+    mu = truth("grey")
+    grader = Grader(reference_of(mu), calibration_of(mu))
+    codes = encode_cs184(spp_mean(mu, 11))
+    paths = _png_forms(tmp_path, codes)
+    modes = {k: Image.open(p).mode for k, p in paths.items()}
+    assert modes == {"rgb": "RGB", "grey": "L", "rgba": "RGBA", "palette": "P",
+                     "grey16": "I;16"}
+    grades = {k: grader.grade(read_submission(p, W, H)) for k, p in paths.items()}
+    first = grades["rgb"]
+    for k, g in grades.items():
+        assert g.verdict == first.verdict and g.p_value == first.p_value, k
+
+
+# ----------------------------------------------------------------------------- bad inputs
+
+SCENE = "scenes/cornell_empty.dae"
+
+
+def _cli(argv, capsys):
+    rc = run_cli(main, argv)
+    err = capsys.readouterr().err.strip().splitlines()
+    return rc, err
+
+
+def test_wrong_size_and_non_images_exit_2_with_one_line(tmp_path, capsys):
+    big = tmp_path / "big.png"
+    write_png(big, np.zeros((20, 30, 3)))
+    text = tmp_path / "notes.png"
+    text.write_text("not an image\n")
+    exr = tmp_path / "small.exr"
+    from renderer.imageio import write_exr
+    write_exr(exr, np.zeros((5, 5, 3), np.float32))
+    cfg = f"-s 4 -m 1 -r {W} {H}"
+    for bad, words in ((big, "30×20"), (text, "not an image"), (exr, "5×5"),
+                       (tmp_path / "missing.png", "no such file")):
+        rc, err = _cli(["--scene", SCENE, "--config", cfg, str(bad)], capsys)
+        assert rc == 2 and len(err) == 1, err
+        assert words in err[0] and str(bad) in err[0]
+    rc, err = _cli(["--scene", SCENE, "--config", "-s 4 --bogus", str(big)], capsys)
+    assert rc == 2 and len(err) == 1
+    rc, err = _cli([str(big)], capsys)
+    assert rc == 2 and "--scene" in err[0]
+
+
+def test_manifests_csv_and_toml(tmp_path):
+    (tmp_path / "subs").mkdir()
+    (tmp_path / "m.csv").write_text("file,scene,config,student\n"
+                                    "subs/a.png,scene.dae,-s 4 -r 64 48,s1\n"
+                                    "subs/b.exr,,,\n")
+    specs = read_manifest(tmp_path / "m.csv", "other.dae", "-s 8")
+    assert specs[0].file == tmp_path / "subs" / "a.png"
+    assert specs[0].scene == tmp_path / "scene.dae" and specs[0].student == "s1"
+    assert str(specs[1].scene) == "other.dae" and specs[1].config == "-s 8"
+    (tmp_path / "m.toml").write_text('[[submission]]\nfile = "a.png"\nscene = "s.dae"\n'
+                                     'config = "-s 4"\nstudent = "x"\n')
+    (spec,) = read_manifest(tmp_path / "m.toml", None, None)
+    assert spec.file == tmp_path / "a.png" and spec.config == "-s 4"
+    (tmp_path / "bad.csv").write_text("name\nfoo\n")
+    from renderer.errors import UserError
+    with pytest.raises(UserError, match="'file' column"):
+        read_manifest(tmp_path / "bad.csv", None, None)
+    with pytest.raises(UserError, match="scene and a config"):
+        read_manifest(tmp_path / "m.csv", None, None)
+
+
+# ----------------------------------------------------------------------------- outputs
+
+def test_hostile_names_are_text_and_outputs_stay_inside(tmp_path):
+    mu = truth()
+    grader = Grader(reference_of(mu), calibration_of(mu))
+    group = Group(tmp_path / "scene.dae", grader.config, grader, {})
+    hostile = tmp_path / "in" / "<img src=x onerror=alert(1)>.png"
+    dotted = tmp_path / "in" / "..%2F..%2Fevil.png"
+    entries = [(Spec(hostile, group.scene_path, str(grader.config), "<b>=1+1</b>"),
+                grader.grade(as_png(spp_mean(mu, 1), hostile)), 0),
+               (Spec(dotted, group.scene_path, str(grader.config), "=HYPERLINK(1)"),
+                grader.grade(as_png(spp_mean(mu, 2) * 0.9, dotted)), 0)]
+    out = tmp_path / "out"
+    before = {p for p in tmp_path.rglob("*")}
+    write_report(out, entries, [group])
+    created = {p for p in tmp_path.rglob("*")} - before
+    assert created and all(out in p.parents or p == out for p in created)
+    html = (out / "index.html").read_text()
+    assert "<img src=x" not in html and "onerror=alert(1)>" not in html
+    assert "&lt;img src=x onerror=alert(1)&gt;" in html
+    assert "<b>=1+1</b>" not in html
+    names = sorted(p.name for p in (out / "images").iterdir())
+    assert all(set(n) <= set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ"
+                             "0123456789_-.") for n in names)
+    assert safe_name(1, hostile) == "001-img_src_x_onerror_alert_1"
+    data = json.loads((out / "grades.json").read_text())
+    assert [s["grade"]["verdict"] for s in data["submissions"]] == ["consistent", "biased"]
+    rows = list(csv.DictReader(io.StringIO((out / "grades.csv").read_text())))
+    assert rows[1]["student"].startswith("'=")        # no spreadsheet formula
+    assert rows[1]["verdict"] == "biased" and float(rows[1]["relative_bias"]) < -0.05
+
+
+# ----------------------------------------------------------------------------- cache
+
+def test_calibration_is_cached_and_keyed(tmp_path):
+    from renderer.collada import load
+
+    scene = load(SCENE)
+    cfg = Config(spp=2, max_depth=1, width=8, height=6)
+    calls = []
+
+    def fake(c: Config) -> np.ndarray:
+        calls.append(c.seed)
+        return np.full((6, 8, 3), 0.1 + c.seed % 7)
+
+    a = calibrate(scene, cfg, k=3, cache_dir=tmp_path, render_fn=fake)
+    assert a.cache == "miss" and len(calls) == 3 and len(set(calls)) == 3
+    b = calibrate(scene, cfg.with_(seed=5, threads=1), k=3, cache_dir=tmp_path,
+                  render_fn=fake)
+    assert b.cache == "hit" and len(calls) == 3
+    np.testing.assert_array_equal(a.replicates, b.replicates)
+    assert calibration_key(scene, cfg, a.seeds) != calibration_key(
+        scene, cfg.with_(spp=4), a.seeds)
+    c = calibrate(scene, cfg, k=4, cache_dir=tmp_path, render_fn=fake)
+    assert c.cache == "miss" and c.k == 4
+    files = list((tmp_path / "calibration").iterdir())
+    assert len(files) == 2 and all(f.suffix == ".npz" for f in files)
