@@ -1,0 +1,58 @@
+"""Benchmarks: `python -m harness.bench {bvh,render,all} [ARGS…]`.
+
+    python -m harness.bench bvh [SCENES…] [--json PATH]   BVH build and ray throughput
+                                                           (harness.bench_bvh)
+    python -m harness.bench render [SCENE] [--json PATH]  whole renders, ours vs Mitsuba
+                                                           (harness.bench_render)
+    python -m harness.bench all                            both, with their defaults
+
+Each subcommand's module is imported only when it runs, so one benchmark never pays for
+the other's imports.
+"""
+
+from __future__ import annotations
+
+import sys
+
+from renderer.cli import run_cli
+from renderer.errors import UserError
+
+USAGE = "usage: python -m harness.bench {bvh,render,all} [ARGS...]  (-h after one for help)"
+
+
+def _bvh(argv: list[str]) -> int:
+    from harness import bench_bvh
+
+    return bench_bvh.main(argv)
+
+
+def _render(argv: list[str]) -> int:
+    from harness import bench_render
+
+    return bench_render.main(argv)
+
+
+def _all(argv: list[str]) -> int:
+    if argv:
+        raise UserError(f"`all` takes no arguments (got {' '.join(argv)!r}); run `bvh` or "
+                        "`render` with them instead", where="bench")
+    return max(_bvh([]), _render([]))
+
+
+COMMANDS = {"bvh": _bvh, "render": _render, "all": _all}
+
+
+def main(argv: list[str]) -> int:
+    if not argv or argv[0] in ("-h", "--help"):
+        print(USAGE)
+        print(__doc__.split("\n\n")[1])
+        return 0 if argv else 2
+    command, rest = argv[0], argv[1:]
+    if command not in COMMANDS:
+        raise UserError(f"unknown benchmark {command!r}; choose one of "
+                        f"{', '.join(COMMANDS)}", where="bench")
+    return COMMANDS[command](rest)
+
+
+if __name__ == "__main__":
+    sys.exit(run_cli(main))
