@@ -498,11 +498,39 @@ def _slab4(typingctx, nb, cur, nx, ny, nz, ox, oy, oz, ix, iy, iz, tmin, tmax):
     return sig, codegen
 
 
+@intrinsic
+def _prefetch(typingctx, arr, i):
+    """Ask the cache for row i of a C-contiguous array (its first two cache lines), so a
+    pushed node or leaf is on its way from memory while nearer ones are visited.  A hint
+    only: it never faults, even for an index past the end."""
+    def codegen(context, builder, sig, args):
+        aryty = sig.args[0]
+        ary = context.make_array(aryty)(context, builder, value=args[0])
+        intp = context.get_value_type(types.intp)
+        stride = cgutils.unpack_tuple(builder, ary.strides)[0]
+        idx = context.cast(builder, args[1], sig.args[1], types.intp)
+        addr = builder.add(builder.ptrtoint(ary.data, intp), builder.mul(idx, stride))
+        i32 = ir.IntType(32)
+        fnty = ir.FunctionType(ir.VoidType(), [ir.PointerType(), i32, i32, i32])
+        fn = cgutils.get_or_insert_function(builder.module, fnty, "llvm.prefetch.p0")
+        for offset in (0, 64):
+            ptr = builder.inttoptr(builder.add(addr, ir.Constant(intp, offset)),
+                                   ir.PointerType())
+            builder.call(fn, [ptr, ir.Constant(i32, 0), ir.Constant(i32, 3),
+                              ir.Constant(i32, 1)])
+        return context.get_dummy_value()
+
+    return types.none(arr, i), codegen
+
+
 @njit(cache=True, inline="always")
-def _push(stack_ref, stack_cnt, stack_t, pos, links, cur, j, t):
-    stack_ref[pos] = links[cur, 6, j]
-    stack_cnt[pos] = links[cur, 7, j]
-    stack_t[pos] = t
+def _push(stack_ref, stack_cnt, stack_t, pos, links, cur, j, t, nb, data):
+    ref, cnt = links[cur, 6, j], links[cur, 7, j]
+    stack_ref[pos], stack_cnt[pos], stack_t[pos] = ref, cnt, t
+    if cnt < 0:
+        _prefetch(nb, ref)
+    else:
+        _prefetch(data, ref)
 
 
 @njit(cache=True, inline="always")
@@ -548,10 +576,10 @@ def _traverse(acc, ox, oy, oz, dx, dy, dz, tmin, tmax, shadow, counters):
             n_hit, p0, p1, p2, p3, t0, t1, t2, t3 = _slab4(
                 nb, cur, nx, ny, nz, ox, oy, oz, ix, iy, iz, tmin, best_t)
             # hit children go to the stack sorted farthest first (nearest on top)
-            _push(stack_ref, stack_cnt, stack_t, sp + p0, links, cur, 0, t0)
-            _push(stack_ref, stack_cnt, stack_t, sp + p1, links, cur, 1, t1)
-            _push(stack_ref, stack_cnt, stack_t, sp + p2, links, cur, 2, t2)
-            _push(stack_ref, stack_cnt, stack_t, sp + p3, links, cur, 3, t3)
+            _push(stack_ref, stack_cnt, stack_t, sp + p0, links, cur, 0, t0, nb, data)
+            _push(stack_ref, stack_cnt, stack_t, sp + p1, links, cur, 1, t1, nb, data)
+            _push(stack_ref, stack_cnt, stack_t, sp + p2, links, cur, 2, t2, nb, data)
+            _push(stack_ref, stack_cnt, stack_t, sp + p3, links, cur, 3, t3, nb, data)
             sp += n_hit
         # pop the nearest pending node that can still hold a hit no farther than best_t
         while sp > 0:
