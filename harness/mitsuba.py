@@ -51,7 +51,7 @@ from renderer.scene import (
     Scene,
 )
 
-EXPORT_FORMAT = 1  # bump when the mapping changes: it is part of every cache key
+EXPORT_FORMAT = 2  # bump when the mapping changes: it is part of every cache key
 VARIANT_ENV = "CS184_MITSUBA_VARIANT"  # the probe's answer, inherited by child processes
 LLVM_DEFAULT = "/usr/lib/x86_64-linux-gnu/libLLVM.so.19.1"
 LLVM_MIN_MAJOR = 16
@@ -74,26 +74,28 @@ LIGHT_SEMANTICS = {
                        "geometry; escaping rays are black), Python emitter cs184_hemisphere"),
 }
 MATERIAL_SEMANTICS = {
-    MAT_DIFFUSE: ("twosided(diffuse)",
-                  "reflectance/π on whichever side the ray arrives (CS184 lights both "
-                  "sides of its meshes, whose welded normals follow the winding)"),
+    MAT_DIFFUSE: ("cs184_diffuse",
+                  "reflectance/π for light on the shading normal's side, seen from either "
+                  "side (the staff solution never tests wo; renderer/bsdf.py, "
+                  "renderer/mesh.py); Python BSDF cs184_diffuse"),
     MAT_EMISSION: ("area emitter, black BSDF",
                    "emits `emission` one-sided towards the mesh normals, reflects nothing"),
     MAT_MIRROR: ("twosided(conductor, material none)",
-                 "perfect mirror, weight = reflectance (CS184 MirrorBSDF: reflectance/|cos|, "
-                 "pdf 1)"),
+                 "perfect mirror on both sides, weight = reflectance (CS184 MirrorBSDF: "
+                 "reflectance/|cos|, pdf 1, reflects about z whatever the side)"),
     MAT_GLASS: ("cs184_glass",
                 "CS184 GlassBSDF: Schlick Fresnel, reflectance/transmittance tints, TIR "
                 "reflects; Python BSDF cs184_glass"),
     MAT_REFRACTION: ("cs184_refraction",
                      "CS184 RefractionBSDF: always refracts, TIR absorbs; Python BSDF "
                      "cs184_refraction"),
-    MAT_MICROFACET: ("twosided(cs184_microfacet)",
+    MAT_MICROFACET: ("cs184_microfacet",
                      "CS184 MicrofacetBSDF: Beckmann D, the handout's conductor Fresnel at "
-                     "the light direction, starter G/Λ; Python BSDF cs184_microfacet"),
+                     "the light direction, starter G/Λ, zero unless viewer and light are on "
+                     "the shading normal's side; Python BSDF cs184_microfacet"),
 }
-PYTHON_PLUGINS = {"cs184_point", "cs184_hemisphere", "cs184_glass", "cs184_refraction",
-                  "cs184_microfacet", "cs184_moment"}
+PYTHON_PLUGINS = {"cs184_point", "cs184_hemisphere", "cs184_diffuse", "cs184_glass",
+                  "cs184_refraction", "cs184_microfacet", "cs184_moment"}
 
 
 # ------------------------------------------------------------------ Mitsuba set-up
@@ -291,9 +293,8 @@ def _bsdf(root: ET.Element, scene: Scene, mid: int) -> tuple[str, str]:
     ident = f"mat{mid}_{_ident(m.names[mid] if mid < len(m.names) else '', 'm')}"
     plugin = MATERIAL_SEMANTICS[kind][0]
     if kind == MAT_DIFFUSE:
-        outer = _sub(root, "bsdf", type="twosided", id=ident)
-        inner = _sub(outer, "bsdf", type="diffuse")
-        _sub(inner, "rgb", name="reflectance", value=_vec(m.reflectance[mid]))
+        node = _sub(root, "bsdf", type="cs184_diffuse", id=ident)
+        _sub(node, "rgb", name="reflectance", value=_vec(m.reflectance[mid]))
     elif kind == MAT_EMISSION:
         node = _sub(root, "bsdf", type="diffuse", id=ident)
         _sub(node, "rgb", name="reflectance", value="0, 0, 0")
@@ -312,11 +313,10 @@ def _bsdf(root: ET.Element, scene: Scene, mid: int) -> tuple[str, str]:
         _sub(node, "float", name="ior", value=_num(m.ior[mid]))
         _sub(node, "rgb", name="transmittance", value=_vec(m.transmittance[mid]))
     elif kind == MAT_MICROFACET:
-        outer = _sub(root, "bsdf", type="twosided", id=ident)
-        inner = _sub(outer, "bsdf", type="cs184_microfacet")
-        _sub(inner, "float", name="alpha", value=_num(m.alpha[mid]))
-        _sub(inner, "rgb", name="eta", value=_vec(m.eta[mid]))
-        _sub(inner, "rgb", name="k", value=_vec(m.k[mid]))
+        node = _sub(root, "bsdf", type="cs184_microfacet", id=ident)
+        _sub(node, "float", name="alpha", value=_num(m.alpha[mid]))
+        _sub(node, "rgb", name="eta", value=_vec(m.eta[mid]))
+        _sub(node, "rgb", name="k", value=_vec(m.k[mid]))
     else:
         raise UserError(f"material {mid} has unknown kind {kind}", where="mitsuba export")
     return ident, plugin

@@ -198,11 +198,49 @@ def register(mi) -> None:
         def to_string(self):
             return f"CS184Refraction[ior={self.ior}, transmittance=({fmt(self.transmittance)})]"
 
+    diffuse_flags = (mi.BSDFFlags.DiffuseReflection | mi.BSDFFlags.FrontSide
+                     | mi.BSDFFlags.BackSide)
+
+    class CS184Diffuse(mi.BSDF):
+        """CS184 DiffuseBSDF as the staff solution shades it: ρ/π for light arriving on
+        the side the shading normal points to, whichever side the viewer is on (its
+        direct lighting drops samples with wi.z < 0 and never tests wo; cosine sampling
+        draws the normal's side; see renderer/bsdf.py).  Mitsuba's `diffuse` is black
+        seen from behind, `twosided` lights the viewer's side instead."""
+
+        def __init__(self, props):
+            mi.BSDF.__init__(self, props)
+            self.reflectance = rgb(props, "reflectance", (0.5, 0.5, 0.5))
+            self.m_components = [diffuse_flags]
+            self.m_flags = diffuse_flags
+
+        def sample(self, ctx, si, sample1, sample2, active=True):
+            wo = mi.warp.square_to_cosine_hemisphere(sample2)
+            pdf = mi.warp.square_to_cosine_hemisphere_pdf(wo)
+            bs = bsdf_sample(wo, pdf, mi.Float(1.0), mi.UInt32(0),
+                             mi.UInt32(+mi.BSDFFlags.DiffuseReflection))
+            return bs, dr.select(active & (pdf > 0), self.reflectance, 0.0)
+
+        def eval_pdf(self, ctx, si, wo, active=True):
+            cos = mi.Frame3f.cos_theta(wo)
+            ok = active & (cos > 0)
+            return (dr.select(ok, self.reflectance * (dr.inv_pi * cos), 0.0),
+                    dr.select(ok, cos * dr.inv_pi, 0.0))
+
+        def eval(self, ctx, si, wo, active=True):
+            return self.eval_pdf(ctx, si, wo, active)[0]
+
+        def pdf(self, ctx, si, wo, active=True):
+            return self.eval_pdf(ctx, si, wo, active)[1]
+
+        def to_string(self):
+            return f"CS184Diffuse[reflectance=({fmt(self.reflectance)})]"
+
     glossy = mi.BSDFFlags.GlossyReflection | mi.BSDFFlags.FrontSide
 
     class CS184Microfacet(mi.BSDF):
-        """CS184 MicrofacetBSDF, one-sided (zero unless both directions are above the
-        surface; harness.mitsuba wraps it in `twosided`):
+        """CS184 MicrofacetBSDF, one-sided (zero unless both directions are on the
+        shading normal's side, as CS184's f and renderer/bsdf.py):
         f = F(wi)·G(wo,wi)·D(h) / (4 (n·wo)(n·wi)) with the Beckmann
         D(h) = exp(−tan²θh/α²) / (π α² cos⁴θh); the handout's conductor Fresnel
         approximation per RGB channel, evaluated at the angle between the *light*
@@ -313,6 +351,7 @@ def register(mi) -> None:
 
     mi.register_emitter("cs184_point", lambda props: CS184Point(props))
     mi.register_emitter("cs184_hemisphere", lambda props: CS184Hemisphere(props))
+    mi.register_bsdf("cs184_diffuse", lambda props: CS184Diffuse(props))
     mi.register_bsdf("cs184_glass", lambda props: CS184Glass(props))
     mi.register_bsdf("cs184_refraction", lambda props: CS184Refraction(props))
     mi.register_bsdf("cs184_microfacet", lambda props: CS184Microfacet(props))

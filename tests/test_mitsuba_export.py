@@ -49,9 +49,11 @@ def _quad(p0, p1, p2, p3):
 
 
 def small_box(light: str = "area", sphere_kinds: tuple[int, int] = (0, 0)) -> Scene:
-    """The CS184 Cornell box (x, z in [−1, 1], y in [0, 1.5]) wound like the course files:
-    winding normals point *out* of the box.  light: area | point | directional |
-    hemisphere | all.  sphere_kinds: material rows (see below) of the two spheres."""
+    """The CS184 Cornell box (x, z in [−1, 1], y in [0, 1.5]) as renderer.collada gives
+    the course's: walls wound with their right-hand normals *out* of the box but shading
+    normals *into* it (the binary's boundary-vertex normals, renderer/mesh.py).  light:
+    area | point | directional | hemisphere | all.  sphere_kinds: material rows (see
+    below) of the two spheres."""
     v, mats = [], []
     v += _quad([1, 0, -1], [1, 0, 1], [-1, 0, 1], [-1, 0, -1])
     v += _quad([1, 1.5, -1], [-1, 1.5, -1], [-1, 1.5, 1], [1, 1.5, 1])
@@ -86,8 +88,12 @@ def small_box(light: str = "area", sphere_kinds: tuple[int, int] = (0, 0)) -> Sc
                       vfov=2 * math.degrees(math.atan(math.tan(math.radians(xfov / 2))
                                                       / 1.333333)),
                       nclip=0.1, fclip=100.0)
+    v = np.array(v, float)
+    inward = -np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])
+    inward /= np.linalg.norm(inward, axis=1, keepdims=True)
     return make_scene(
-        tri_vertices=np.array(v, float), tri_material=np.array(mats),
+        tri_vertices=v, tri_normals=np.repeat(inward[:, None], 3, axis=1),
+        tri_material=np.array(mats),
         sphere_center=np.array([[-0.4, 0.3, -0.3], [0.4, 0.3, 0.3]]),
         sphere_radius=np.array([0.3, 0.3]), sphere_material=np.array(sphere_kinds),
         materials=materials, lights=make_lights(rows), camera=spec,
@@ -186,7 +192,7 @@ def test_export_holds_only_what_the_scene_has(tmp_path: Path):
                    "cs184_microfacet", "conductor", "cs184_refraction", "cs184_moment"):
         assert f'type="{plugin}"' not in xml
     meta = json.loads((folder / "export.json").read_text())
-    assert meta["python_plugins"] == []
+    assert meta["python_plugins"] == ["cs184_diffuse"]
     assert [m["kind"] for m in meta["materials"]] == ["diffuse"] * 3
     assert sorted(p.name for p in (folder / "meshes").iterdir()) == [
         "000_floor_0.ply", "001_ceiling_0.ply", "002_back_0.ply", "003_left_1.ply",
@@ -195,8 +201,8 @@ def test_export_holds_only_what_the_scene_has(tmp_path: Path):
     everything = small_box("all", (4, 5))
     hm.export(everything, place(everything, 40, 30), folder, integrator="moment")
     meta = json.loads((folder / "export.json").read_text())
-    assert meta["python_plugins"] == ["cs184_hemisphere", "cs184_microfacet", "cs184_moment",
-                                      "cs184_point"]
+    assert meta["python_plugins"] == ["cs184_diffuse", "cs184_hemisphere", "cs184_microfacet",
+                                      "cs184_moment", "cs184_point"]
     point = next(m for m in meta["lights"] if m["kind"] == "point")
     assert point["semantics"].startswith("point: no falloff (CS184 PointLight::sample_L")
 
@@ -398,6 +404,23 @@ def _si(mi, wi):
     w = w / np.linalg.norm(w, axis=-1, keepdims=True)
     si.wi = mi.Vector3f(w[:, 0], w[:, 1], w[:, 2])
     return si
+
+
+def test_diffuse_is_lit_on_its_normal_side_seen_from_either_side():
+    """CS184's shading: light below the shading normal is dropped, the viewer's side is
+    never tested (Mitsuba's diffuse would be black from behind, twosided would flip)."""
+    mi = hm.import_mitsuba()
+    bsdf = _bsdf(mi, {"type": "cs184_diffuse", "reflectance": mi.ScalarColor3d(0.6, 0.4, 0.2)})
+    ctx = mi.BSDFContext()
+    lit = np.array([0.6, 0.4, 0.2]) / math.pi * 0.8
+    for view in ([0.3, 0, 0.95], [0.3, 0, -0.95]):
+        value = bsdf.eval(ctx, _si(mi, [view]), mi.Vector3f(0.6, 0, 0.8))
+        np.testing.assert_allclose(np.array(value).reshape(-1), lit, rtol=1e-6)
+        below = bsdf.eval(ctx, _si(mi, [view]), mi.Vector3f(0.6, 0, -0.8))
+        np.testing.assert_allclose(np.array(below), 0.0)
+        bs, w = bsdf.sample(ctx, _si(mi, [view]), mi.Float(0.5), mi.Point2f(0.3, 0.6))
+        assert float(np.array(bs.wo)[2, 0]) > 0  # drawn on the normal's side
+        np.testing.assert_allclose(np.array(w).reshape(-1), [0.6, 0.4, 0.2], rtol=1e-6)
 
 
 def test_glass_uses_schlick_and_reflects_under_tir():
