@@ -242,7 +242,8 @@ def default_scenes() -> list[str]:
 
 
 def _f(x: float, digits: int = 2) -> str:
-    return f"{x:.{digits}f}"
+    """Fixed point, or 3 significant digits for small rates (brute force)."""
+    return f"{x:.{digits}f}" if x >= 0.1 else f"{x:.3g}"
 
 
 def format_report(results: dict) -> str:

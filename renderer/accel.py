@@ -413,7 +413,7 @@ def _inverse(x):
     return 1.0 / x if x != 0.0 else math.copysign(math.inf, x)
 
 
-def splat_of(builder: ir.IRBuilder, vec_type: ir.VectorType, x: ir.Value) -> ir.Value:
+def _splat(builder: ir.IRBuilder, vec_type: ir.VectorType, x: ir.Value) -> ir.Value:
     """x in every lane of a vec_type."""
     vec = ir.Constant(vec_type, ir.Undefined)
     for lane in range(vec_type.count):
@@ -431,7 +431,8 @@ def _slab4(typingctx, nb, cur, nx, ny, nz, ox, oy, oz, ix, iy, iz, tmin, tmax):
     enters through.  Per lane this computes exactly what the scalar slab test would,
     including the NaN rule: a NaN slab distance (the ray in a slab's plane, 0·inf) loses
     every comparison and so is ignored, which only makes the test conservative.
-    Returns (hit mask: bit j set when child j is hit, entry distances t0…t3)."""
+    Returns (n_hit, stack offsets p0…p3, entry distances t0…t3): the hit children's
+    offsets 0…n_hit−1 sort them farthest first, the missed ones' are n_hit and above."""
     f64, i64 = types.float64, types.int64
     ret = types.Tuple((i64, i64, i64, i64, i64, f64, f64, f64, f64))
     sig = ret(nb, cur, nx, ny, nz, ox, oy, oz, ix, iy, iz, tmin, tmax)
@@ -458,7 +459,7 @@ def _slab4(typingctx, nb, cur, nx, ny, nz, ox, oy, oz, ix, iy, iz, tmin, tmax):
             return builder.fpext(builder.load(ptr, typ=f4, align=4), d4)
 
         def splat(x):
-            return splat_of(builder, d4, x)
+            return _splat(builder, d4, x)
 
         org = [splat(args[5]), splat(args[6]), splat(args[7])]
         inv = [splat(args[8]), splat(args[9]), splat(args[10])]
@@ -473,9 +474,9 @@ def _slab4(typingctx, nb, cur, nx, ny, nz, ox, oy, oz, ix, iy, iz, tmin, tmax):
         tmax_v = splat(args[12])
         tf = builder.select(builder.fcmp_ordered("<", tmax_v, tf), tmax_v, tf)
         hit = builder.fcmp_ordered("<=", tn, tf)
-        # stack position of each lane: a hit child's is the number of hit children
-        # farther than it (ties broken by lane), so the nearest ends on top; a missed
-        # child's is past the top (n_hit + lane), where it is overwritten later
+        # stack offset of each lane: a hit child's is the number of hit children farther
+        # than it (ties broken by lane), so the nearest ends on top; a missed child's is
+        # past the top (n_hit + lane), where later pushes overwrite it
         i64, i1 = ir.IntType(64), ir.IntType(1)
         l4, b4 = ir.VectorType(i64, 4), ir.VectorType(i1, 4)
         rank = ir.Constant(l4, [0, 0, 0, 0])
@@ -489,7 +490,7 @@ def _slab4(typingctx, nb, cur, nx, ny, nz, ox, oy, oz, ix, iy, iz, tmin, tmax):
                                   builder.and_(builder.fcmp_ordered("==", t_r, tn), before))
             rank = builder.add(rank, builder.zext(builder.and_(farther, hit_r), l4))
         n_hit = builder.zext(builder.ctpop(builder.bitcast(hit, ir.IntType(4))), i64)
-        past = builder.add(splat_of(builder, l4, n_hit), ir.Constant(l4, [0, 1, 2, 3]))
+        past = builder.add(_splat(builder, l4, n_hit), ir.Constant(l4, [0, 1, 2, 3]))
         pos = builder.select(hit, rank, past)
         lanes = [builder.extract_element(v, ir.Constant(ir.IntType(32), j))
                  for v in (pos, tn) for j in range(4)]
