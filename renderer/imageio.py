@@ -17,7 +17,10 @@ Arrays are (H, W, 3) with row 0 the top row, as in the file.
 
 from __future__ import annotations
 
+import contextlib
+import io
 import os
+import warnings
 import zlib
 from pathlib import Path
 
@@ -31,6 +34,7 @@ from renderer.fsutil import atomic_path
 EXPOSURE = float(np.float32(np.sqrt(2.0)))       # float exposure = sqrt(pow(2, level)), level 1
 INV_GAMMA = float(np.float32(1.0) / np.float32(2.2))  # float one_over_gamma = 1.0f / 2.2f
 WATERMARK_RADIANCE = 10.0
+MAX_PIXELS = 1 << 26  # the largest -r W H a Config accepts: a bigger file is no render
 
 # PathTracer::raytrace_pixel's `watermark[5][48]`, row 0 the top row as it appears in the PNG.
 _WATERMARK_ROWS = (
@@ -148,16 +152,31 @@ def read_png(path: str | os.PathLike) -> np.ndarray:
     maps 257·c back to c)."""
     path = Path(path)
     try:
-        with Image.open(path) as im:
-            if im.format != "PNG":
-                raise UserError(f"is a {im.format} image, not a PNG", path=str(path))
-            im.load()
-            return _to_rgb8(im)
+        # Pillow warns about what it repairs (an APNG chunk it ignores, a palette's alpha,
+        # which is dropped here anyway) and about sizes, which _check_size caps: the caller
+        # gets an image or one UserError line, no stray warnings.
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            with Image.open(path) as im:
+                if im.format != "PNG":
+                    raise UserError(f"is a {im.format} image, not a PNG", path=str(path))
+                _check_size(*im.size, path)
+                im.load()
+                if im.mode in ("P", "PA") and im.palette is None:
+                    raise UserError("is a palette PNG without its PLTE chunk", path=str(path))
+                return _to_rgb8(im)
     except FileNotFoundError:
         raise UserError("no such file", path=str(path)) from None
     except (OSError, SyntaxError, ValueError, EOFError, zlib.error,
             Image.DecompressionBombError) as err:
         raise UserError(f"not a readable PNG image ({err})", path=str(path)) from None
+
+
+def _check_size(width: int, height: int, path: Path) -> None:
+    """Refuse a header that claims more pixels than any render has, before decoding."""
+    if width * height > MAX_PIXELS:
+        raise UserError(f"claims {width}×{height} pixels, more than any render "
+                        f"(at most {MAX_PIXELS} pixels)", path=str(path))
 
 
 def _to_rgb8(im: Image.Image) -> np.ndarray:
@@ -185,17 +204,27 @@ def read_exr_layers(path: str | os.PathLike) -> dict[str, np.ndarray]:
     path = Path(path)
     if not path.is_file():
         raise UserError("no such file", path=str(path))
+    # The OpenEXR binding prints what went wrong with the pixels on stdout and then raises
+    # something vaguer: keep stdout clean and put its words into the one error line.
+    said = io.StringIO()
     try:
-        with OpenEXR.File(str(path)) as f:
-            layers = {name: np.asarray(ch.pixels, dtype=np.float32)
-                      for name, ch in f.channels().items()}
-    except (RuntimeError, OSError, ValueError) as err:
-        raise UserError(f"not a readable EXR image ({err})", path=str(path)) from None
+        with contextlib.redirect_stdout(said):
+            with OpenEXR.File(str(path), header_only=True) as f:
+                lo, hi = f.header()["dataWindow"]
+            _check_size(int(hi[0]) - int(lo[0]) + 1, int(hi[1]) - int(lo[1]) + 1, path)
+            with OpenEXR.File(str(path)) as f:
+                layers = {name: np.asarray(ch.pixels, dtype=np.float32)
+                          for name, ch in f.channels().items()}
+    except (RuntimeError, OSError, ValueError, KeyError) as err:
+        detail = said.getvalue().strip().replace("\n", "; ")
+        raise UserError(f"not a readable EXR image ({detail + '; ' if detail else ''}{err})",
+                        path=str(path)) from None
     for name, arr in layers.items():
         bad = ~np.isfinite(arr)
         if bad.any():
-            y, x = np.argwhere(bad)[0][:2]
-            raise UserError(f"layer {name} has a non-finite value ({arr[y, x]}) at pixel "
+            first = tuple(np.argwhere(bad)[0])
+            y, x = first[:2]
+            raise UserError(f"layer {name} has a non-finite value ({arr[first]}) at pixel "
                             f"x={x}, y={y} (row 0 = top)", path=str(path))
     return layers
 

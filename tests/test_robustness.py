@@ -1,0 +1,817 @@
+"""Robustness on untrusted input and interrupted runs, across every command.
+
+* Every CLI maps a user error to one stderr line and exit 2, with no traceback.
+* The grader's image inputs: what is refused (one line naming the file or pixel) and what
+  is legitimate and decoded (grey, palette, RGBA, 16-bit PNG).
+* Outputs: every write in the project goes through renderer.fsutil (checked on the source);
+  SIGINT inside an atomic write leaves no trace, SIGTERM leaves the target whole and a
+  `.NAME.*.tmp*` temporary that readers ignore; damaged cache entries are misses.
+* Interrupted reports and injection through names (slow: real renders).
+* docs/robustness.md: every row names a test that exists here or in test_bad_scenes.py,
+  and its scene rows are the messages the importer gives today.
+"""
+
+from __future__ import annotations
+
+import ast
+import json
+import os
+import re
+import signal
+import struct
+import subprocess
+import sys
+import time
+import zlib
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from renderer.cli import run_cli
+from renderer.errors import UserError
+from renderer.imageio import write_exr
+
+ROOT = Path(__file__).resolve().parents[1]
+DOC = ROOT / "docs" / "robustness.md"
+SCENE = ROOT / "scenes" / "point_lit.dae"
+W, H = 12, 9
+CONFIG = f"-s 1 -r {W} {H}"
+
+
+def one_line(capsys, code: int, expected: int = 2) -> str:
+    """The single stderr line of a CLI call that exited `expected`."""
+    captured = capsys.readouterr()
+    lines = captured.err.splitlines()
+    assert code == expected, captured.err
+    assert len(lines) == 1 and "Traceback" not in captured.err, captured.err
+    return lines[0]
+
+
+def run_main(main, argv: list[str]) -> int:
+    """run_cli(main, argv), with argparse's own sys.exit turned into its exit code."""
+    try:
+        return run_cli(main, argv)
+    except SystemExit as done:
+        return int(done.code or 0)
+
+
+# ----------------------------------------------------------------------------- CLIs
+
+def _mains():
+    from harness import bench, compare_cli, grade, report
+    from renderer import __main__ as renderer_main
+    from renderer import collada
+    from scenes import make_scenes
+
+    return {"renderer": renderer_main.main, "renderer.collada": collada.main,
+            "harness.compare": compare_cli.main, "harness.grade": grade.main,
+            "harness.report": report.main, "harness.bench": bench.main,
+            "scenes.make_scenes": make_scenes.main}
+
+
+ARGPARSE_USAGE = ("its argparse prints the usage (several lines) before the error; "
+                  "reported to the lead")
+
+
+def _cli_id(cli: str, argv: list[str]) -> str:
+    return " ".join([cli, *argv]).replace(f"{ROOT}/", "")
+
+
+def _known(cli: str, argv: list[str], reason: str):
+    return pytest.param(cli, argv, "", marks=pytest.mark.xfail(strict=True, reason=reason),
+                        id=_cli_id(cli, argv))
+
+
+# (cli, argv, fragment of the one line); BAD.dae is not XML, A_FILE a regular file.
+CLI_CASES = [
+    ("renderer", [], "the following arguments are required: scene"),
+    ("renderer", ["MISSING.dae"], "MISSING.dae: cannot be read"),
+    ("renderer", ["BAD.dae"], "not well-formed XML"),
+    ("renderer", [str(SCENE), "-s", "0"], "argument -s: must be > 0"),
+    ("renderer", [str(SCENE), "-r", "100000", "100000"], "is too large"),
+    ("renderer", [str(SCENE), "--bogus"], "unrecognized arguments: --bogus"),
+    ("renderer.collada", [], "the following arguments are required"),
+    ("renderer.collada", ["BAD.dae"], "not well-formed XML"),
+    ("harness.compare", ["MISSING.dae"], "no such scene file"),
+    ("harness.compare", ["BAD.dae"], "not well-formed XML"),
+    ("harness.compare", [str(SCENE), "--config", "-s x"], "argument -s"),
+    ("harness.compare", [str(SCENE), "--alpha", "nan"], "--alpha must be in (0, 1)"),
+    _known("harness.compare", [], ARGPARSE_USAGE),
+    ("harness.grade", [], "nothing to grade"),
+    ("harness.grade", ["--bogus"], "unrecognized arguments: --bogus"),
+    ("harness.grade", ["--scene", str(SCENE), "--config", CONFIG, "A_FILE"],
+     "A_FILE: is not an image"),
+    ("harness.grade", ["--alpha", "2", "A_FILE"], "--alpha must be in (0, 1)"),
+    ("harness.grade", ["--manifest", "MISSING.csv"], "no such manifest"),
+    ("harness.grade", ["--manifest", "A_FILE"], "needs a CSV header"),
+    ("harness.report", ["--scenes", "MISSING.dae"], "no such scene file or folder"),
+    ("harness.report", ["--scenes", "EMPTY_DIR"], "folder holds no .dae scene files"),
+    _known("harness.report", ["--bogus"], ARGPARSE_USAGE),
+    ("harness.bench", ["nope"], "unknown benchmark 'nope'"),
+    ("harness.bench", ["all", "x"], "`all` takes no arguments"),
+    _known("harness.bench", ["render", "--bogus"], ARGPARSE_USAGE),
+    _known("harness.bench", ["bvh", "--bogus"], ARGPARSE_USAGE),
+    ("scenes.make_scenes", ["nope"], "unknown scene(s) nope"),
+    _known("scenes.make_scenes", ["--out", "A_FILE", "point_lit"],
+           "an unwritable --out raises FileExistsError (an OSError, not a UserError) with "
+           "its traceback; reported to the lead"),
+]
+
+
+@pytest.fixture
+def cli_files(tmp_path):
+    (tmp_path / "BAD.dae").write_text("not xml")
+    (tmp_path / "A_FILE").write_text("plain text")
+    (tmp_path / "EMPTY_DIR").mkdir()
+    return tmp_path
+
+
+@pytest.mark.parametrize(("cli", "argv", "fragment"), CLI_CASES,
+                         ids=[c.id if hasattr(c, "id") else _cli_id(*c[:2])
+                              for c in CLI_CASES])
+def test_cli_user_error_is_one_line_exit_2(cli_files, capsys, monkeypatch, cli, argv,
+                                           fragment):
+    monkeypatch.chdir(cli_files)
+    line = one_line(capsys, run_main(_mains()[cli], argv))
+    assert "error: " in line and fragment in line, line
+
+
+def test_debug_keeps_the_traceback(cli_files, capsys):
+    from renderer import collada
+
+    assert run_cli(collada.main, [str(cli_files / "BAD.dae"), "--debug"]) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" in err and err.splitlines()[-1].startswith("renderer: error: ")
+
+
+def test_real_process_exit_code_and_stderr(cli_files):
+    """`python -m harness.grade` as a user runs it: exit 2, one line, nothing on stdout."""
+    proc = subprocess.run([sys.executable, "-m", "harness.grade", "--scene", str(SCENE),
+                           "--config", CONFIG, str(cli_files / "A_FILE")], cwd=ROOT,
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2 and proc.stdout == ""
+    assert proc.stderr.splitlines() == [f"harness.grade: error: {cli_files / 'A_FILE'}: is "
+                                        "not an image (neither PNG nor OpenEXR)"]
+
+
+# ----------------------------------------------------------------------------- grader inputs
+
+def _chunk(kind: bytes, data: bytes) -> bytes:
+    return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
+
+
+def _png_header_only(w: int, h: int) -> bytes:
+    return (b"\x89PNG\r\n\x1a\n" + _chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0))
+            + _chunk(b"IDAT", zlib.compress(b"\0" * 64)) + _chunk(b"IEND", b""))
+
+
+def _png16(samples: np.ndarray, colour_type: int) -> bytes:
+    h, w = samples.shape[:2]
+    rows = b"".join(b"\0" + samples[y].astype(">u2").tobytes() for y in range(h))
+    return (b"\x89PNG\r\n\x1a\n"
+            + _chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 16, colour_type, 0, 0, 0))
+            + _chunk(b"IDAT", zlib.compress(rows)) + _chunk(b"IEND", b""))
+
+
+def _codes(h: int = H, w: int = W) -> np.ndarray:
+    return np.random.default_rng(5).integers(0, 256, (h, w, 3), dtype=np.uint8)
+
+
+def _save(path: Path, image: Image.Image, **params) -> None:
+    image.save(path, format=params.pop("format", "PNG"), **params)
+
+
+def _rgb_png(path: Path, h: int = H, w: int = W) -> None:
+    _save(path, Image.fromarray(_codes(h, w), "RGB"))
+
+
+def _exr(path: Path, value: float | None = None, layer: str = "RGB") -> None:
+    rgb = np.ones((H, W, 3), np.float32)
+    if value is not None:
+        rgb[4, 7, 1] = value
+    write_exr(path, {layer: rgb if layer == "RGB" else rgb[..., 0]})
+
+
+def _truncated_png(path: Path) -> None:
+    _rgb_png(path)
+    path.write_bytes(path.read_bytes()[:60])
+
+
+def _no_plte(path: Path) -> None:
+    im = Image.fromarray((_codes()[..., 0] % 4).astype(np.uint8), "P")
+    im.putpalette([0, 0, 0, 255, 0, 0, 0, 255, 0, 0, 0, 255])
+    _save(path, im)
+    data = path.read_bytes()
+    start = data.index(b"PLTE") - 4
+    (length,) = struct.unpack(">I", data[start:start + 4])
+    path.write_bytes(data[:start] + data[start + 12 + length:])
+
+
+def _truncated_exr(path: Path) -> None:
+    _exr(path)
+    path.write_bytes(path.read_bytes()[:-40])
+
+
+# name: (file name, writer, fragments of the one line)
+GRADER_BAD = {
+    "not an image": ("sub.png", lambda p: p.write_text("hello"),
+                     ["sub.png: is not an image (neither PNG nor OpenEXR)"]),
+    "empty file": ("sub.png", lambda p: p.write_bytes(b""), ["is not an image"]),
+    "JPEG named .png": ("sub.png", lambda p: _save(p, Image.fromarray(_codes()), format="JPEG"),
+                        ["is not an image"]),
+    "truncated PNG": ("sub.png", _truncated_png, ["sub.png: not a readable PNG image"]),
+    "PNG claiming 9000×9000": ("sub.png", lambda p: p.write_bytes(_png_header_only(9000, 9000)),
+                               ["claims 9000×9000 pixels, more than any render"]),
+    "PNG claiming 10^5×10^5": ("sub.png",
+                               lambda p: p.write_bytes(_png_header_only(10**5, 10**5)),
+                               ["not a readable PNG image", "decompression bomb"]),
+    "palette PNG without PLTE": ("sub.png", _no_plte, ["palette PNG without its PLTE chunk"]),
+    "wrong size": ("sub.png", lambda p: _rgb_png(p, 10, 16),
+                   [f"image is 16×10, but the config renders {W}×{H} (-r)"]),
+    "NaN in EXR": ("sub.exr", lambda p: _exr(p, np.nan),
+                   ["sub.exr: layer RGB has a non-finite value (nan) at pixel x=7, y=4"]),
+    "Inf in EXR": ("sub.exr", lambda p: _exr(p, np.inf), ["non-finite value (inf) at pixel"]),
+    "negative EXR": ("sub.exr", lambda p: _exr(p, -1.0),
+                     ["negative radiance at pixel x=7, y=4 (row 0 = top)"]),
+    "EXR without RGB or Y": ("sub.exr", lambda p: _exr(p, layer="Z"),
+                             ["has no RGB or Y layer (layers: Z)"]),
+    "truncated EXR": ("sub.exr", _truncated_exr, ["not a readable EXR image"]),
+    "missing file": ("absent.png", lambda p: None, ["absent.png: no such file"]),
+    "a folder": ("folder.png", lambda p: p.mkdir(), ["folder.png: cannot read (Is a directory)"]),
+    "HTML in the name": ("<img src=x onerror=alert(1)>.png", lambda p: p.write_text("x"),
+                         ["<img src=x onerror=alert(1)>.png: is not an image"]),
+}
+
+
+@pytest.mark.parametrize("name", sorted(GRADER_BAD))
+def test_bad_submission_is_one_line_exit_2(tmp_path, capsys, name):
+    from harness import grade
+
+    file_name, make, fragments = GRADER_BAD[name]
+    path = tmp_path / file_name
+    make(path)
+    line = one_line(capsys, run_cli(grade.main, ["--scene", str(SCENE), "--config", CONFIG,
+                                                 str(path)]))
+    for fragment in fragments:
+        assert fragment in line, (fragment, line)
+
+
+def _palette(path: Path, bits: int, transparency: bool = False) -> np.ndarray:
+    rng = np.random.default_rng(bits)
+    colours = rng.integers(0, 256, (2 ** bits, 3), dtype=np.uint8)
+    index = (np.arange(H * W) % 2 ** bits).astype(np.uint8).reshape(H, W)
+    im = Image.fromarray(index, "P")
+    im.putpalette(colours.ravel().tolist())
+    _save(path, im, bits=bits, **({"transparency": 0} if transparency else {}))
+    return colours[index]
+
+
+def _grey(codes: np.ndarray) -> np.ndarray:
+    return np.repeat(codes[..., :1], 3, axis=-1)
+
+
+def _legit(kind: str, path: Path) -> np.ndarray:
+    """Write a legitimate PNG of `kind`; return the RGB codes it must decode to."""
+    c = _codes()
+    alpha = np.full((H, W, 1), 255, np.uint8)
+    if kind == "grey":
+        _save(path, Image.fromarray(c[..., 0], "L"))
+        return _grey(c)
+    if kind == "grey+alpha":
+        _save(path, Image.fromarray(np.dstack([c[..., 0], alpha[..., 0]]), "LA"))
+        return _grey(c)
+    if kind == "RGBA":
+        _save(path, Image.fromarray(np.dstack([c, alpha]), "RGBA"))
+        return c
+    if kind.startswith("palette"):
+        return _palette(path, int(kind.split()[1]), transparency="tRNS" in kind)
+    wide = c.astype(np.uint16) * 257
+    if kind == "16-bit RGB":
+        path.write_bytes(_png16(wide, 2))
+        return c
+    if kind == "16-bit RGBA":
+        path.write_bytes(_png16(np.dstack([wide, np.full((H, W, 1), 65535, np.uint16)]), 6))
+        return c
+    assert kind == "16-bit grey"
+    _save(path, Image.fromarray(wide[..., 0]))
+    return _grey(c)
+
+
+LEGIT = ["grey", "grey+alpha", "RGBA", "palette 2", "palette 8", "palette 8 with tRNS",
+         "16-bit RGB", "16-bit RGBA", "16-bit grey"]
+
+
+@pytest.mark.parametrize("kind", LEGIT)
+def test_legitimate_pngs_are_decoded(tmp_path, kind):
+    from harness.grade import read_submission
+
+    path = tmp_path / "sub.png"
+    expected = _legit(kind, path)
+    sub = read_submission(path, W, H)
+    assert sub.encoding == "png" and np.array_equal(sub.display, expected)
+    assert sub.values.shape == (H, W, 4) and np.isfinite(sub.values[..., :3][expected < 255]).all()
+
+
+# ----------------------------------------------------------------------------- outputs
+
+_WRITERS = {"save", "savefig", "savez", "savez_compressed"}
+
+
+def _write_sites(tree: ast.AST) -> list[tuple[int, str]]:
+    """Writes in a module that do not go through renderer.fsutil: (line, what)."""
+    safe: set[str] = set()
+    from_fsutil: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.module == "renderer.fsutil":
+            from_fsutil.update(a.asname or a.name for a in node.names)
+        if isinstance(node, ast.With):
+            for item in node.items:
+                call = item.context_expr
+                if (isinstance(call, ast.Call) and ast.unparse(call.func).endswith("atomic_path")
+                        and isinstance(item.optional_vars, ast.Name)):
+                    safe.add(item.optional_vars.id)
+        if isinstance(node, ast.Assign) and isinstance(node.value, ast.Call) \
+                and ast.unparse(node.value.func).endswith(("BytesIO", "StringIO")):
+            safe.update(t.id for t in node.targets if isinstance(t, ast.Name))
+
+    def is_safe(arg: ast.AST) -> bool:
+        if isinstance(arg, ast.Call) and ast.unparse(arg.func) == "str" and arg.args:
+            arg = arg.args[0]
+        return isinstance(arg, ast.Name) and arg.id in safe
+
+    bad = []
+    for node in ast.walk(tree):
+        if not isinstance(node, ast.Call):
+            continue
+        func = ast.unparse(node.func)
+        attr = node.func.attr if isinstance(node.func, ast.Attribute) else func
+        if func == "open":
+            mode = node.args[1] if len(node.args) > 1 else next(
+                (k.value for k in node.keywords if k.arg == "mode"), None)
+            if isinstance(mode, ast.Constant) and set(str(mode.value)) & set("wax+"):
+                bad.append((node.lineno, ast.unparse(node)))
+        elif attr in ("write_text", "write_bytes"):
+            if isinstance(node.func, ast.Name):
+                ok = func in from_fsutil
+            else:
+                ok = func.startswith("fsutil.") or is_safe(node.func.value)
+            if not ok:
+                bad.append((node.lineno, ast.unparse(node)))
+        elif attr in _WRITERS or (attr == "write" and node.args
+                                  and isinstance(node.args[0], ast.Call)
+                                  and ast.unparse(node.args[0].func) == "str"):
+            if not node.args or not is_safe(node.args[0]):
+                bad.append((node.lineno, ast.unparse(node)))
+        elif func in ("os.rename", "shutil.copy", "shutil.copyfile", "shutil.copy2",
+                      "shutil.move") or attr in ("rename", "touch"):
+            bad.append((node.lineno, ast.unparse(node)))
+    return bad
+
+
+def _project_modules() -> list[Path]:
+    return [p for d in ("renderer", "harness", "scenes") for p in sorted((ROOT / d).glob("*.py"))
+            if p != ROOT / "renderer" / "fsutil.py"]
+
+
+def test_every_write_goes_through_fsutil():
+    """Outputs are written to a temporary name and renamed (renderer.fsutil): no module
+    opens a file for writing, or writes or saves to a path, any other way."""
+    bad = {str(p.relative_to(ROOT)): sites for p in _project_modules()
+           if (sites := _write_sites(ast.parse(p.read_text(), str(p))))}
+    assert not bad, bad
+
+
+def test_the_write_scan_sees_direct_writes():
+    """The scan above flags each way of writing around fsutil (so its silence means it)."""
+    code = ("open(p, 'w')\nopen(p, mode='ab')\nPath(p).write_text('x')\nnp.save(p, a)\n"
+            "img.save(p)\nfig.savefig(p)\nf.write(str(p))\nos.rename(a, b)\np.touch()\n"
+            "with atomic_path(p) as tmp:\n    tmp.write_bytes(b'')\n    img.save(tmp)\n"
+            "buf = io.BytesIO()\nnp.savez(buf, a=a)\nfsutil.write_text(p, 'x')\n"
+            "from renderer.fsutil import write_text\nwrite_text(p, 'x')\nwrite_bytes(p, b'')\n")
+    assert [line for line, _ in _write_sites(ast.parse(code))] == [*range(1, 10), 18]
+
+
+ATOMIC_SCRIPT = """
+import os, signal, sys, time
+from renderer import fsutil
+from renderer.cli import run_cli
+
+def main(argv):
+    with fsutil.atomic_path(argv[0]) as tmp:
+        tmp.write_bytes(b"half a file")
+        os.kill(os.getpid(), getattr(signal, argv[1]))
+        time.sleep(60)
+
+sys.exit(run_cli(main))
+"""
+
+
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
+def test_signal_inside_an_atomic_write_keeps_the_old_file(tmp_path, sig):
+    """SIGINT: KeyboardInterrupt, the temporary is removed, exit 130.  SIGTERM: Python's
+    default kills at once; the target is still the old file and the temporary is left
+    as `.NAME.*.tmp.SUFFIX`, a name no reader looks up."""
+    target = tmp_path / "entry.exr"
+    target.write_bytes(b"the previous complete file")
+    proc = subprocess.run([sys.executable, "-c", ATOMIC_SCRIPT, str(target), sig], cwd=ROOT,
+                          capture_output=True, text=True, timeout=60)
+    assert target.read_bytes() == b"the previous complete file"
+    litter = sorted(p.name for p in tmp_path.iterdir() if p != target)
+    if sig == "SIGINT":
+        assert proc.returncode == 130 and proc.stderr.strip().endswith(": interrupted")
+        assert litter == []
+    else:
+        assert proc.returncode == -signal.SIGTERM
+        assert len(litter) == 1 and re.fullmatch(r"\.entry\.exr\.\w+\.tmp\.exr", litter[0])
+
+
+def test_temporary_litter_is_ignored_by_the_caches(tmp_path):
+    """A `.KEY.npz.*.tmp.npz` left by a killed run never stands for KEY."""
+    from harness.render_cache import RenderCache
+    from renderer.result import RenderResult
+
+    cache = RenderCache(tmp_path)
+    key = "0" * 64
+    (tmp_path / f".{key}.npz.abc123.tmp.npz").write_bytes(b"half an entry")
+    assert cache.get(key) is None
+    result = RenderResult(np.ones((2, 3, 3)), np.ones((2, 3, 3)), np.ones((2, 3)), {})
+    cache.put(key, result)
+    got = cache.get(key)
+    assert got is not None and np.array_equal(got.sum, result.sum)
+
+
+def _flip_middle(path: Path) -> None:
+    data = bytearray(path.read_bytes())
+    data[len(data) // 2] ^= 0x40
+    path.write_bytes(bytes(data))
+
+
+@pytest.mark.parametrize("damage", ["flip", "truncate", "foreign"])
+def test_damaged_calibration_entry_is_recomputed(tmp_path, damage):
+    """harness.calibrate's NPZ: a damaged or foreign entry is a miss, never trusted."""
+    from harness.calibrate import calibrate
+    from renderer import collada
+    from renderer.config import Config
+
+    scene = collada.load(SCENE)
+    config = Config.parse(CONFIG)
+    calls = []
+
+    def fake(cfg):
+        calls.append(cfg.seed)
+        return np.full((H, W, 3), 0.5, np.float32)
+
+    first = calibrate(scene, config, k=2, cache_dir=tmp_path, render_fn=fake)
+    (entry,) = (tmp_path / "calibration").glob("*.npz")
+    assert calibrate(scene, config, k=2, cache_dir=tmp_path, render_fn=fake).cache == "hit"
+    if damage == "flip":
+        _flip_middle(entry)
+    elif damage == "truncate":
+        entry.write_bytes(entry.read_bytes()[:100])
+    else:
+        other = calibrate(scene, config.with_(spp=2), k=2, cache_dir=tmp_path, render_fn=fake)
+        (tmp_path / "calibration" / f"{other.key}.npz").replace(entry)
+    again = calibrate(scene, config, k=2, cache_dir=tmp_path, render_fn=fake)
+    assert again.cache == "miss" and len(calls) == (4 if damage != "foreign" else 6)
+    assert np.array_equal(again.replicates, first.replicates)
+
+
+@pytest.mark.parametrize("damage", ["flip", "truncate", "swap"])
+def test_damaged_render_cache_entry_is_a_miss(tmp_path, damage):
+    """harness.render_cache: checksum over every array, key inside; damage is a miss."""
+    from harness.render_cache import RenderCache
+    from renderer.result import RenderResult
+
+    cache = RenderCache(tmp_path)
+    rng = np.random.default_rng(1)
+    a, b = ("a" * 64, "b" * 64)
+    for key in (a, b):
+        s = rng.random((H, W, 3))
+        cache.put(key, RenderResult(s, s * s, np.full((H, W), 4), {"seconds": 1.0}))
+    path = cache.path(a)
+    if damage == "flip":
+        _flip_middle(path)
+    elif damage == "truncate":
+        path.write_bytes(path.read_bytes()[:-100])
+    else:
+        cache.path(b).replace(path)
+    assert cache.get(a) is None
+
+
+# ----------------------------------------------------------------------------- docs/robustness.md
+
+# Rows about behaviour rather than one message: (input, what the user sees, exit, test).
+BEHAVIOUR = [
+    ("any CLI, a user error, with `--debug`", "the traceback, then the one error line", "2",
+     "test_robustness.py::test_debug_keeps_the_traceback"),
+    ("SIGINT (Ctrl-C) during an atomic write", "`PROG: interrupted`; the temporary is "
+     "removed, the old file is untouched", "130",
+     "test_robustness.py::test_signal_inside_an_atomic_write_keeps_the_old_file[SIGINT]"),
+    ("SIGTERM during an atomic write", "nothing (Python's default SIGTERM kills at once); "
+     "the old file is untouched, a `.NAME.*.tmp.SUFFIX` temporary stays behind",
+     "-15 (143 in a shell)",
+     "test_robustness.py::test_signal_inside_an_atomic_write_keeps_the_old_file[SIGTERM]"),
+    ("such a temporary in a cache folder", "nothing: no reader looks it up; the entry is "
+     "rendered and written as if it were absent", "—",
+     "test_robustness.py::test_temporary_litter_is_ignored_by_the_caches"),
+    ("a flipped, truncated or foreign calibration entry (harness.calibrate NPZ)",
+     "nothing: a cache miss, the replicates are rendered again", "—",
+     "test_robustness.py::test_damaged_calibration_entry_is_recomputed"),
+    ("a flipped, truncated or swapped render-cache entry (harness.render_cache)",
+     "nothing: its sha256 fails, a cache miss, rendered again", "—",
+     "test_robustness.py::test_damaged_render_cache_entry_is_a_miss"),
+    ("a damaged reference-cache entry (harness.reference EXR)",
+     "`harness.reference: cache entry KEY.exr is damaged; re-rendering`", "—",
+     "test_reference.py::test_damaged_cache_entry_is_detected_and_rerendered"),
+    ("a report run killed by SIGTERM midway", "the previous report is still in place, "
+     "every cache entry whole; the next run takes what was cached and renders the rest",
+     "-15, then 0", "test_robustness.py::test_report_killed_midway_resumes_from_the_cache"),
+    ("a submission `<img src=x onerror=alert(1)>.png` and a scene `../../etc/x.dae` "
+     "through harness.grade and harness.report", "the names as text in the HTML "
+     "(`&lt;img …&gt;`); every file inside `--out` and the cache", "0/1/3 (the verdict)",
+     "test_robustness.py::test_names_from_inputs_stay_text_and_inside_out"),
+    ("any write to disk in renderer/, harness/, scenes/", "written to a temporary name and "
+     "renamed (renderer.fsutil), checked on the source", "—",
+     "test_robustness.py::test_every_write_goes_through_fsutil"),
+    ("mutated COLLADA files (tree and byte mutations of the bundled and small course "
+     "scenes)", "a loaded scene the kernels can trust, or one UserError line", "0 or 2",
+     "test_fuzz.py::test_mutated_scenes"),
+    ("mutated PNGs (IHDR fields, chunks, scanlines, bytes)", "a decoded image, or one "
+     "UserError line", "— or 2", "test_fuzz.py::test_mutated_pngs"),
+    ("mutated EXRs (bytes)", "a decoded image, or one UserError line", "— or 2",
+     "test_fuzz.py::test_mutated_exrs"),
+]
+
+
+def _cell(text: str) -> str:
+    return text.replace("|", "\\|").replace("\n", " ")
+
+
+def _short(text: str, folder: Path) -> str:
+    return text.replace(f"{folder}/", "").replace(f"{ROOT}/", "")
+
+
+def _scene_rows(folder: Path) -> list[tuple[str, str, str, str]]:
+    import warnings
+
+    import test_bad_scenes as bad
+    from cs184_dae import write
+
+    from renderer import collada
+
+    rows = []
+    for name in sorted(bad.BAD):
+        path = write(folder, bad.BAD[name][0], "bad.dae")
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", collada.SceneWarning)
+                collada.load(path)
+            seen = "(loads)"
+        except UserError as err:
+            seen = f"`{_short(str(err), folder)}`"
+        rows.append((f"scene: {name}", seen, "2",
+                     f"test_bad_scenes.py::test_bad_scene_gives_one_clear_user_error[{name}]"))
+    for name in sorted(bad.WARN):
+        path = write(folder, bad.WARN[name][0], "dubious.dae")
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            collada.load(path)
+        seen = "; ".join(f"`{_short(w.filename, folder)}:0: SceneWarning: {w.message}`"
+                         for w in caught)
+        rows.append((f"scene (renders): {name}", seen, "0",
+                     f"test_bad_scenes.py::test_dubious_scene_loads_with_one_warning[{name}]"))
+    return rows
+
+
+def _line_of(main, argv: list[str], prog: str, folder: Path) -> tuple[str, str]:
+    import contextlib
+    import io
+
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+        code = run_main(main, argv)
+    line = err.getvalue().strip().splitlines()[-1]
+    return f"`{prog}: error: {_short(line.split(': error: ', 1)[1], folder)}`", str(code)
+
+
+def _grader_rows(folder: Path) -> list[tuple[str, str, str, str]]:
+    from harness import grade
+
+    rows = []
+    for name in sorted(GRADER_BAD):
+        file_name, make, _ = GRADER_BAD[name]
+        path = folder / "grader" / name / file_name
+        path.parent.mkdir(parents=True)
+        make(path)
+        seen, code = _line_of(grade.main, ["--scene", str(SCENE), "--config", CONFIG,
+                                           str(path)], "harness.grade", path.parent)
+        rows.append((f"submission: {name}", seen, code,
+                     f"test_robustness.py::test_bad_submission_is_one_line_exit_2[{name}]"))
+    for kind in LEGIT:
+        rows.append((f"submission: {kind} PNG", "decoded as RGB codes and graded", "0/1/3",
+                     f"test_robustness.py::test_legitimate_pngs_are_decoded[{kind}]"))
+    return rows
+
+
+def _cli_rows(folder: Path) -> list[tuple[str, str, str, str]]:
+    import contextlib
+
+    (folder / "BAD.dae").write_text("not xml")
+    (folder / "A_FILE").write_text("plain text")
+    (folder / "EMPTY_DIR").mkdir()
+    rows = []
+    cwd = Path.cwd()
+    os.chdir(folder)
+    with contextlib.ExitStack() as undo:
+        undo.callback(os.chdir, cwd)
+        for case in CLI_CASES:
+            cli, argv, _ = case.values if hasattr(case, "values") else case
+            shown = f"`python -m {_short(' '.join([cli, *argv]), folder)}`"
+            test = f"test_robustness.py::test_cli_user_error_is_one_line_exit_2" \
+                   f"[{_cli_id(cli, argv)}]"
+            if hasattr(case, "marks"):
+                rows.append((shown, f"known bug, reported: {case.marks[0].kwargs['reason']}",
+                             "2 or 1", test))
+                continue
+            seen, code = _line_of(_mains()[cli], argv, cli, folder)
+            rows.append((shown, seen, code, test))
+    return rows
+
+
+def render_doc() -> str:
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        (folder / "cli").mkdir()
+        sections = [("Scene files", _scene_rows(folder)),
+                    ("Grader inputs", _grader_rows(folder)),
+                    ("Command lines", _cli_rows(folder / "cli")),
+                    ("Interruptions, caches, names, fuzzing", BEHAVIOUR)]
+    out = ["# Robustness: each bad input, what the user sees, the exit code", "",
+           "Generated by `.venv/bin/python tests/test_robustness.py --write-doc` from the "
+           "cases the tests run (messages as they are today; temporary folders left out); "
+           "`test_doc_is_current` fails when it is stale, `test_every_doc_row_names_a_test` "
+           "when a row names no test.  A user error is one line on stderr, "
+           "`PROG: error: FILE: ELEMENT: what is wrong`, with exit code 2 and no traceback "
+           "(`--debug` keeps it).", ""]
+    for title, rows in sections:
+        out += [f"## {title}", "", "| input | what the user sees | exit | test |",
+                "|---|---|---|---|"]
+        out += ["| " + " | ".join(_cell(c) for c in row) + " |" for row in rows]
+        out.append("")
+    return "\n".join(out)
+
+
+def test_doc_is_current():
+    assert DOC.is_file(), "run: .venv/bin/python tests/test_robustness.py --write-doc"
+    assert DOC.read_text() == render_doc(), \
+        "docs/robustness.md is stale: run .venv/bin/python tests/test_robustness.py --write-doc"
+
+
+def test_every_doc_row_names_a_test():
+    rows = [line for line in DOC.read_text().splitlines()
+            if line.startswith("| ") and not line.startswith("| input")]
+    assert len(rows) > 100
+    for row in rows:
+        ref = row.rstrip(" |").rsplit("| ", 1)[1]
+        file_name, test = ref.split("::")
+        function = test.split("[")[0]
+        source = (ROOT / "tests" / file_name).read_text()
+        assert re.search(rf"^def {function}\(", source, re.M), row
+
+
+if __name__ == "__main__":
+    if sys.argv[1:] != ["--write-doc"]:
+        sys.exit("usage: python tests/test_robustness.py --write-doc")
+    from renderer import fsutil
+
+    fsutil.write_text(DOC, render_doc())
+    print(f"wrote {DOC}")
+
+
+# ----------------------------------------------------------------------------- slow: real runs
+
+HOSTILE = "<img src=x onerror=alert(1)>"
+
+
+def _files(folder: Path) -> set[Path]:
+    return {p for p in folder.rglob("*") if p.is_file()}
+
+
+def _hostile_layout(tmp_path: Path) -> tuple[Path, Path]:
+    """tmp/etc/x.dae and tmp/etc/<img …>.dae (copies of a bundled scene); the work folder
+    tmp/a/b, from where the scene is `../../etc/x.dae`."""
+    from renderer import fsutil
+
+    etc = tmp_path / "etc"
+    for name in ("x.dae", f"{HOSTILE}.dae"):
+        fsutil.write_bytes(etc / name, SCENE.read_bytes())
+    work = tmp_path / "a" / "b"
+    work.mkdir(parents=True)
+    return etc, work
+
+
+@pytest.mark.slow
+def test_names_from_inputs_stay_text_and_inside_out(tmp_path):
+    """A submission `<img src=x onerror=alert(1)>.png` of the scene `../../etc/x.dae`,
+    graded from a manifest, and both hostile names through harness.report: every file
+    written lies under --out or the cache, and the HTML shows the names as text."""
+    from renderer.imageio import write_png8
+
+    _, work = _hostile_layout(tmp_path)
+    write_png8(work / f"{HOSTILE}.png", np.full((H, W, 3), 90, np.uint8))
+    (work / "manifest.csv").write_text(f"file,scene,config,student\n{HOSTILE}.png,"
+                                       f"../../etc/x.dae,{CONFIG} -m 1,{HOSTILE}\n")
+    before = _files(tmp_path)
+    proc = subprocess.run([sys.executable, "-m", "harness.grade", "--manifest", "manifest.csv",
+                           "--out", "out", "--cache-dir", "../../cache", "--k", "2",
+                           "--ref-spp", "16"], cwd=work, capture_output=True, text=True,
+                          timeout=1800)
+    assert proc.returncode in (0, 1, 3), proc.stderr
+    new = _files(tmp_path) - before
+    assert new and all(p.is_relative_to(work / "out") or p.is_relative_to(tmp_path / "cache")
+                       for p in new), sorted(map(str, new))
+    assert all(p.resolve().is_relative_to(work / "out") for p in _files(work / "out"))
+    html = (work / "out" / "index.html").read_text()
+    assert HOSTILE not in html and "&lt;img src=x onerror=alert(1)&gt;" in html
+    assert "../../etc/x.dae" in html
+    row = json.loads((work / "out" / "grades.json").read_text())["submissions"][0]
+    assert row["student"] == HOSTILE and row["file"].endswith(f"{HOSTILE}.png")
+
+    report = subprocess.run([sys.executable, "-m", "harness.report", "--preset", "ci",
+                             "--scenes", "../../etc/x.dae", f"../../etc/{HOSTILE}.dae",
+                             "--out", "report", "--cache", "../../cache", "--no-bench"],
+                            cwd=work, capture_output=True, text=True, timeout=3600)
+    assert report.returncode == 0, report.stderr[-2000:]
+    new = _files(tmp_path) - before
+    assert all(p.is_relative_to(work / "out") or p.is_relative_to(work / "report")
+               or p.is_relative_to(tmp_path / "cache") for p in new), sorted(map(str, new))
+    html = (work / "report" / "index.html").read_text()
+    assert "&lt;img src=x onerror=alert(1)&gt;" in html
+    for page in [*(work / "report").rglob("*.html"), *(work / "report").rglob("*.svg")]:
+        assert HOSTILE not in page.read_text(), page
+    assert not [p for p in new if set(p.name) & set("<>")], "a file is named after the input"
+
+
+def _entries(cache: Path) -> dict[Path, int]:
+    """Every cache entry (ours: NPZ, Mitsuba: EXR) with its inode."""
+    return {p: p.stat().st_ino for p in [*cache.glob("ours/*.npz"),
+                                         *cache.glob("reference/*.exr")]}
+
+
+def _entries_whole(cache: Path) -> bool:
+    from harness.reference import read_entry
+    from harness.render_cache import RenderCache
+
+    ours = RenderCache(cache / "ours")
+    return (all(ours.get(p.stem) is not None for p in cache.glob("ours/*.npz"))
+            and all(read_entry(p, p.stem) is not None for p in cache.glob("reference/*.exr")))
+
+
+@pytest.mark.slow
+def test_report_killed_midway_resumes_from_the_cache(tmp_path):
+    """Report A; then A + B killed by SIGTERM once B's first entry is cached; then A + B
+    again.  The kill leaves report A as it was and every cache entry whole; the last run
+    re-renders nothing that was cached, and clears the killed run's partial folder."""
+    from renderer import fsutil
+
+    scenes = [tmp_path / "a.dae", tmp_path / "b.dae"]
+    fsutil.write_bytes(scenes[0], SCENE.read_bytes())
+    fsutil.write_bytes(scenes[1], (ROOT / "scenes" / "sun_lit.dae").read_bytes())
+    cache, out = tmp_path / "cache", tmp_path / "report"
+    cmd = [sys.executable, "-m", "harness.report", "--preset", "ci", "--cache", str(cache),
+           "--out", str(out), "--no-bench", "--scenes"]
+    first = subprocess.run(cmd + [str(scenes[0])], cwd=ROOT, capture_output=True, text=True,
+                           timeout=3600)
+    assert first.returncode == 0, first.stderr[-2000:]
+    report_a = {p: p.read_bytes() for p in _files(out)}
+    entries_a = _entries(cache)
+
+    proc = subprocess.Popen(cmd + [str(s) for s in scenes], cwd=ROOT,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 3600
+        while len(_entries(cache)) == len(entries_a) and proc.poll() is None:
+            assert time.monotonic() < deadline, "the second run cached nothing"
+            time.sleep(0.2)
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=120) == -signal.SIGTERM
+    finally:
+        proc.kill()
+    assert {p: p.read_bytes() for p in _files(out)} == report_a
+    assert _entries_whole(cache)
+    killed = _entries(cache)
+    assert len(killed) > len(entries_a)
+
+    last = subprocess.run(cmd + [str(s) for s in scenes], cwd=ROOT, capture_output=True,
+                          text=True, timeout=3600)
+    assert last.returncode == 0, last.stderr[-2000:]
+    after = _entries(cache)
+    assert all(after.get(p) == ino for p, ino in killed.items()), "a cached entry was redone"
+    assert not list(tmp_path.glob(".report.partial-*"))
+    summary = json.loads((out / "report.json").read_text())["summary"]
+    assert summary["scenes"] == 2 and summary["ours_cache"]["hits"] >= len(
+        [p for p in killed if p.suffix == ".npz"])
