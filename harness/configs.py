@@ -68,11 +68,11 @@ class MitsubaMeaning:
     """How one Config is rendered as a Mitsuba reference.
 
     depths: the `path` max_depth of each reference; with two entries the expected image is
-    ref(depths[0]) − ref(depths[1]) (bounce-k-only).  drop_delta_lights: render the scene
-    without point/directional lights (hemisphere sampling cannot see them)."""
+    ref(depths[0]) − ref(depths[1]) (bounce-k-only).  hittable_lights_only: render the scene
+    with only the lights a ray can hit (hemisphere sampling sees nothing else)."""
 
     depths: tuple[int, ...]
-    drop_delta_lights: bool
+    hittable_lights_only: bool
 
     @property
     def is_difference(self) -> bool:
@@ -85,12 +85,12 @@ def mitsuba_meaning(config: Config) -> MitsubaMeaning:
         depths: tuple[int, ...] = (m + 1,)
     else:
         depths = (m + 1, m)
-    return MitsubaMeaning(depths=depths, drop_delta_lights=config.hemisphere)
+    return MitsubaMeaning(depths=depths, hittable_lights_only=config.hemisphere)
 
 
 def reference_scene(scene: Scene, config: Config) -> Scene:
     """The scene whose physically correct image the config's estimator converges to."""
-    return scene.without_delta_lights() if mitsuba_meaning(config).drop_delta_lights else scene
+    return scene.hittable_lights_only() if config.hemisphere else scene
 
 
 def has_interreflection(scene: Scene, samples: int = 4096, seed: int = 1) -> bool:
@@ -151,8 +151,8 @@ def plan(scene: Scene, base: Config | None = None) -> Plan:
     add("zero_bounce", "3", "Zero-bounce (emission only, -m 0)", max_depth=0)
     if not emissive and not has_hemi_light:
         out.left_out["zero_bounce_sweep"] = (
-            "nothing in view emits (lights are not geometry in CS184), so the zero-bounce "
-            "image is black; it is shown once")
+            "no area light or emissive surface: the zero-bounce image is black; it is "
+            "shown once")
     add("direct_light", "3", "Direct lighting, light sampling (-m 1)", max_depth=1)
     add("direct_hemisphere", "3", "Direct lighting, uniform hemisphere (-H -m 1)",
         max_depth=1, hemisphere=True)

@@ -362,13 +362,10 @@ def _camera_notes(scene: Scene, camera: Camera) -> list[str]:
 
 
 def build_export(scene: Scene, camera: Camera, *, max_depth: int | None = None,
-                 integrator: str = "path", spp: int = 16, seed: int = 0,
-                 hide_delta_lights: bool = False) -> Export:
+                 integrator: str = "path", spp: int = 16, seed: int = 0) -> Export:
     """The Mitsuba scene for `scene` seen by `camera`, in memory (see `export`)."""
     if integrator not in ("path", "moment"):
         raise ValueError(f"integrator must be 'path' or 'moment', not {integrator!r}")
-    if hide_delta_lights:
-        scene = scene.without_delta_lights()
     notes: list[str] = []
     plugins: set[str] = set()
     root = ET.Element("scene", version="3.0.0")
@@ -478,7 +475,6 @@ def build_export(scene: Scene, camera: Camera, *, max_depth: int | None = None,
                    "width": camera.width, "height": camera.height, "fov_axis": "x",
                    "film": "hdrfilm, box rfilter: one sample = one point in its pixel"},
         "sampler": {"type": "independent", "spp": int(spp), "seed": int(seed)},
-        "hide_delta_lights": bool(hide_delta_lights),
         "counts": counts,
         "materials": materials_meta,
         "lights": lights_meta,
@@ -552,16 +548,15 @@ def _light(root: ET.Element, scene: Scene, i: int, bbox, notes: list[str]) -> di
 
 def export(scene: Scene, camera: Camera, folder: str | os.PathLike, *,
            max_depth: int | None = None, integrator: str = "path", spp: int = 16,
-           seed: int = 0, hide_delta_lights: bool = False) -> Path:
+           seed: int = 0) -> Path:
     """Write folder/scene.xml, folder/meshes/*.ply and folder/export.json; returns the
     path of scene.xml.
 
     max_depth is CS184's max ray depth m (None: unbounded); Mitsuba gets m + 1.
     integrator "moment" wraps `path` in cs184_moment (per-channel second moments as AOVs).
-    hide_delta_lights drops point and directional lights (hemisphere-sampling references).
     """
     return build_export(scene, camera, max_depth=max_depth, integrator=integrator, spp=spp,
-                        seed=seed, hide_delta_lights=hide_delta_lights).write(folder)
+                        seed=seed).write(folder)
 
 
 def load_export(folder: str | os.PathLike):

@@ -4,7 +4,7 @@
 noise: the `path` integrator wrapped in cs184_moment (harness.mitsuba_plugins; Mitsuba's
 own `moment` squares XYZ, not RGB), `max_depth = m + 1`, the difference of two renders for
 bounce-m-only configs (harness.configs.mitsuba_meaning), and for hemisphere sampling the
-scene with only the lights a ray can hit (`hittable_lights_only`).
+scene with only the lights a ray can hit (`Scene.hittable_lights_only`).
 
 Each Mitsuba render ("component") is cached on its own, keyed by a sha256 of the exported
 scene (scene.xml + PLY bytes + export.json: camera, resolution and depth are in there),
@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from harness.configs import mitsuba_meaning
+from harness.configs import mitsuba_meaning, reference_scene
 from harness.mitsuba import (
     EXPORT_FORMAT,
     Export,
@@ -43,7 +43,7 @@ from renderer import fsutil
 from renderer.camera import Camera
 from renderer.config import Config
 from renderer.result import RenderResult
-from renderer.scene import LIGHT_AREA, Lights, Scene
+from renderer.scene import Scene
 
 CACHE_FORMAT = 1
 CHUNK_LANES = 1 << 21  # samples per mi.render call: memory stays near 1 GiB
@@ -79,33 +79,17 @@ def cache_key(export: Export, spp: int, seed: int, width: int, height: int) -> s
     return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
 
 
-def hittable_lights_only(scene: Scene) -> Scene:
-    """The scene as uniform hemisphere sampling (-H) sees it: only lights a ray can hit.
-
-    That drops the delta lights (DESIGN.md) and also CS184's InfiniteHemisphereLight: it
-    has no geometry and a hemisphere ray that misses everything returns black
-    (estimate_direct_lighting_hemisphere adds only the emission it hits; renderer.integrator
-    does the same), so an -H render of a sky-lit scene never sees the sky."""
-    keep = scene.lights.kind == LIGHT_AREA
-    fields = ("kind", "radiance", "position", "direction", "dim_x", "dim_y")
-    lights = Lights(*(getattr(scene.lights, f)[keep] for f in fields),
-                    names=[n for n, k in zip(scene.lights.names, keep, strict=False) if k])
-    return Scene(**{**scene.__dict__, "lights": lights})
-
-
 def component_exports(scene: Scene, camera: Camera, config: Config
                       ) -> list[tuple[Export, int, str]]:
     """(export, seed, cache key) of every Mitsuba render `config` needs, in the order
     whose first-minus-second is the expected image."""
     meaning = mitsuba_meaning(config)
-    if meaning.drop_delta_lights:
-        scene = hittable_lights_only(scene)
+    scene = reference_scene(scene, config)
     out = []
     for i, depth in enumerate(meaning.depths):
         seed = component_seed(config.seed, i)
         ex = build_export(scene, camera, max_depth=depth - 1, integrator="moment",
-                          spp=config.spp, seed=seed,
-                          hide_delta_lights=meaning.drop_delta_lights)
+                          spp=config.spp, seed=seed)
         out.append((ex, seed, cache_key(ex, config.spp, seed, camera.width, camera.height)))
     return out
 

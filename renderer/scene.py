@@ -158,9 +158,13 @@ class Scene:
     def emissive_material_ids(self) -> np.ndarray:
         return np.flatnonzero(self.materials.kind == MAT_EMISSION)
 
-    def without_delta_lights(self) -> Scene:
-        """The scene hemisphere sampling can see: point and directional lights removed."""
-        keep = ~np.isin(self.lights.kind, DELTA_LIGHTS)
+    def hittable_lights_only(self) -> Scene:
+        """The scene as uniform hemisphere sampling (-H) sees it: only lights a ray can hit.
+
+        Delta lights (point, directional) cannot be hit, and neither can CS184's
+        InfiniteHemisphereLight: it has no geometry and a ray that misses everything
+        returns black, so an -H render never sees the sky either."""
+        keep = self.lights.kind == LIGHT_AREA
         lights = Lights(
             *(getattr(self.lights, f)[keep] for f in
               ("kind", "radiance", "position", "direction", "dim_x", "dim_y")),

@@ -55,10 +55,10 @@ def test_mitsuba_meaning_follows_cs184_depth_convention():
     assert mitsuba_meaning(Config(max_depth=5)).depths == (6,)
     bounce = mitsuba_meaning(Config(max_depth=3, accumulate=False))
     assert bounce.depths == (4, 3) and bounce.is_difference
-    assert mitsuba_meaning(Config(hemisphere=True)).drop_delta_lights
+    assert mitsuba_meaning(Config(hemisphere=True)).hittable_lights_only
 
 
-def test_hemisphere_reference_scene_has_no_delta_lights():
+def test_hemisphere_reference_scene_keeps_only_hittable_lights():
     s = scene_with(quad(), [POINT, AREA])
     ref = reference_scene(s, Config(hemisphere=True))
     assert len(ref.lights) == 1 and ref.lights.kind[0] == LIGHT_AREA
