@@ -19,8 +19,13 @@ Vec = tuple[float, float, float]
 
 def quad(p0: Sequence[float], p1: Sequence[float], p2: Sequence[float],
          p3: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
-    """Two triangles for the quad p0 p1 p2 p3 (counter-clockwise about its normal)."""
-    return np.array([p0, p1, p2, p3], dtype=np.float64), np.array([[0, 1, 2], [0, 2, 3]])
+    """Two triangles for the open quad p0 p1 p2 p3 whose shading normal, as the CS184
+    binary computes it, is the right-hand normal of p0 p1 p2.
+
+    The binary gives boundary vertices the NEGATED winding normal (renderer/mesh.py), and
+    every vertex of an open quad is on the boundary, so the triangles are wound the other
+    way round (as the course's own Cornell boxes are)."""
+    return np.array([p0, p1, p2, p3], dtype=np.float64), np.array([[0, 2, 1], [0, 3, 2]])
 
 
 def unit_cube() -> tuple[np.ndarray, np.ndarray]:

@@ -321,7 +321,7 @@ def test_dialect_check_catches_broken_files(tmp_path):
     broken = {
         "dangling": good.replace('url="#white-effect"', 'url="#nowhere"', 1),
         "quad": good.replace("<vcount>3 3</vcount>", "<vcount>4 2</vcount>", 1),
-        "winding": good.replace("0 0 1 0 2 0\n0 1 2 1 3 1", "0 0 1 0 2 0\n0 1 3 1 2 1", 1),
+        "winding": good.replace("0 0 2 0 1 0\n0 1 3 1 2 1", "0 0 2 0 1 0\n0 1 2 1 3 1", 1),
         "count": good.replace('count="12"', 'count="11"', 1),
     }
     for label, text in broken.items():
