@@ -504,7 +504,7 @@ def _summary(g: Grade, grader: Grader) -> str:
     else:
         parts = [f"CONSISTENT with ground truth (p = {g.p_value:.2g}; {test}); a bias of "
                  f"{g.min_detectable:.1%} or more would have been seen.", overall]
-    if g.noise_ratio > 1.5:
+    if g.noise_ratio > 1.5 and g.verdict != "biased":
         parts.append(f"The image is noisier than a correct render at {grader.config} "
                      f"(variance ×{g.noise_ratio:.2g}): fewer samples than the config says, "
                      f"or a noisier estimator (e.g. hemisphere instead of light sampling); "
@@ -843,14 +843,22 @@ def main(argv: list[str]) -> int:
         g = groups[key].grader.grade(sub)
         t_grading += time.perf_counter() - t0
         entries.append((s, g, list(groups).index(key)))
-        label = f"{s.student} " if s.student else ""
-        print(f"{label}{s.file}: {g.verdict} (p = {g.p_value:.3g}) — {g.summary}")
+        print(_one_line(s, g))
     if args.out:
         write_report(args.out, entries, list(groups.values()))
     total = time.perf_counter() - t_start
     print(f"harness.grade: {len(specs)} submission(s) in {total:.1f} s "
           f"({t_grading:.2f} s grading after set-up)", file=sys.stderr)
     return exit_code([g for _, g, _ in entries])
+
+
+def _one_line(s: Spec, g: Grade) -> str:
+    """The verdict line a terminal shows per submission (the page and JSON say the rest)."""
+    whole = g.family.pooled_by_name("whole")
+    bias = f", {whole.estimate:+.1%} overall" if whole and math.isfinite(whole.se) else ""
+    why = g.cause["name"] if g.cause else g.reason or ""
+    who = f"{s.student} " if s.student else ""
+    return f"{who}{s.file}: {g.verdict} (p = {g.p_value:.3g}{bias}){' — ' + why if why else ''}"
 
 
 def exit_code(grades: Sequence[Grade]) -> int:

@@ -18,6 +18,8 @@ from __future__ import annotations
 import csv
 import io
 import json
+import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -384,3 +386,176 @@ def test_calibration_is_cached_and_keyed(tmp_path):
     assert c.cache == "miss" and c.k == 4
     files = list((tmp_path / "calibration").iterdir())
     assert len(files) == 2 and all(f.suffix == ".npz" for f in files)
+
+
+# ----------------------------------------------------------------------------- real renders
+#
+# Real scenes at 64×48: the reference is Mitsuba's (cached in a temporary folder for this
+# module), the calibration K = 16 renders of ours, the submissions our renders with other
+# seeds, written as the CS184 binary writes them (renderer.imageio.write_png, watermark in).
+
+CONFIG = f"-s 16 -l 4 -m 2 -r {W} {H}"
+SEEDS = range(1, 21)
+
+
+def _grading_scenes() -> list:
+    from conftest import CS184_DIR
+
+    from scenes.make_scenes import bundled_scenes
+
+    out = [pytest.param(p, id=p.stem) for p in bundled_scenes()]
+    for name in ("CBspheres_lambertian", "CBbunny"):
+        path = CS184_DIR / "sky" / f"{name}.dae"
+        out.append(pytest.param(path, id=name, marks=pytest.mark.skipif(
+            not path.is_file(), reason=f"CS184 course scene {path} not found")))
+    return out
+
+
+@pytest.fixture(scope="module")
+def real(tmp_path_factory):
+    """build_group per (scene, config), computed once for the module."""
+    pytest.importorskip("mitsuba", reason="Mitsuba 3 is needed for the reference")
+    from harness.grade import build_group
+
+    cache = tmp_path_factory.mktemp("grade-cache")
+    groups = {}
+
+    def get(path, config: str = CONFIG):
+        key = (str(path), config)
+        if key not in groups:
+            groups[key] = build_group(path, Config.parse(config), k=16, ref_spp=None,
+                                      cache_dir=cache, refresh=False, alpha=ALPHA,
+                                      block=None, resolution=0.05)
+        return groups[key]
+    return get
+
+
+def _ours(path, config: Config, seed: int) -> np.ndarray:
+    from renderer.collada import load
+    from renderer.render import render
+
+    return render(load(path), config.with_(seed=seed)).mean
+
+
+def _submit(tmp_path, radiance: np.ndarray, name: str) -> Submission:
+    path = tmp_path / f"{name}.png"
+    write_png(path, radiance)
+    return read_submission(path, W, H)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("path", _grading_scenes())
+def test_correct_renders_are_consistent_at_the_stated_rate(path, real, tmp_path):
+    from renderer.accel import build_accel
+    from renderer.collada import load
+    from renderer.render import render
+
+    group = real(path)
+    scene = load(path)
+    acc = build_accel(scene)
+    verdicts = []
+    for seed in SEEDS:
+        img = render(scene, group.config.with_(seed=seed), accel=acc).mean
+        verdicts.append(group.grader.grade(_submit(tmp_path, img, f"s{seed}")).verdict)
+    counts = {v: verdicts.count(v) for v in ("consistent", "biased", "cannot tell")}
+    print(f"{path.stem} {group.config}: {counts} over {len(verdicts)} seeds "
+          f"(bound {fa_bound(len(verdicts))} false alarms; set-up {group.seconds})")
+    assert counts["biased"] <= fa_bound(len(verdicts)), counts
+
+
+def _lit_scene():
+    from conftest import CS184_DIR
+
+    path = CS184_DIR / "sky" / "CBspheres_lambertian.dae"
+    if not path.is_file():
+        pytest.skip(f"CS184 course scene {path} not found")
+    return path
+
+
+@pytest.mark.slow
+def test_three_percent_darker_render_is_biased_and_located(real, tmp_path):
+    path = _lit_scene()
+    group = real(path)
+    g = group.grader.grade(_submit(tmp_path, 0.97 * _ours(path, group.config, 3), "dark"))
+    assert g.verdict == "biased", g.summary
+    whole = g.family.pooled_by_name("whole")
+    assert abs(whole.estimate + 0.03) < 4 * whole.se, g.summary
+    assert "too dark" in g.summary
+    assert g.cause and g.cause["name"] == "global_scale", g.summary
+
+
+@pytest.mark.slow
+def test_one_bounce_too_few_is_biased_and_named(real, tmp_path):
+    path = _lit_scene()
+    group = real(path)
+    img = _ours(path, group.config.with_(max_depth=group.config.max_depth - 1), 4)
+    g = group.grader.grade(_submit(tmp_path, img, "bounce"))
+    assert g.verdict == "biased", g.summary
+    assert g.family.pooled_by_name("shadowed").estimate < 0
+    assert g.cause and g.cause["name"] == "missing_bounce", g.summary
+    assert "one bounce too few" in g.summary
+
+
+@pytest.mark.slow
+def test_missing_cosine_is_biased_and_located(real, tmp_path):
+    """tests/bias_injection.direct_without_cosine: the homework's direct lighting without
+    cos θ at the receiver (numpy, one light sample per area light), graded against the
+    direct-lighting config it imitates.  Grazing light comes out too bright."""
+    from bias_injection import direct_without_cosine
+
+    from renderer.accel import build_accel
+    from renderer.collada import load
+
+    path = _lit_scene()
+    config = f"-s 16 -l 1 -m 1 -r {W} {H}"
+    group = real(path, config)
+    scene = load(path)
+    img = direct_without_cosine(scene, Config.parse(config).with_(seed=5),
+                                build_accel(scene)).mean
+    g = group.grader.grade(_submit(tmp_path, img, "nocos"))
+    assert g.verdict == "biased", g.summary
+    d = g.to_dict()["differs"]
+    assert d is not None and d["relative_bias"] > 0, g.summary
+
+
+@pytest.mark.slow
+def test_batch_cli_end_to_end(real, tmp_path, capsys):
+    """A manifest of correct, darker, one-bounce-short and hostile-named submissions through
+    the CLI: exit 1, verdicts in grades.json, and 50 submissions timed after set-up."""
+    path = _lit_scene()
+    group = real(path)
+    cache = group.grader.reference.stats["cache_files"][0]
+    cache_dir = Path(cache).parent
+    subs = tmp_path / "subs"
+    subs.mkdir()
+    cfg = group.config
+    write_png(subs / "good.png", _ours(path, cfg, 7))
+    write_png(subs / "dark.png", 0.97 * _ours(path, cfg, 8))
+    write_png(subs / "<img src=x onerror=alert(1)>.png",
+              _ours(path, cfg.with_(max_depth=cfg.max_depth - 1), 9))
+    rows = ["file,scene,config,student", f"subs/good.png,{path},{CONFIG},a1",
+            f"subs/dark.png,{path},{CONFIG},a2",
+            f"subs/<img src=x onerror=alert(1)>.png,{path},{CONFIG},a3"]
+    (tmp_path / "m.csv").write_text("\n".join(rows) + "\n")
+    out = tmp_path / "out"
+    rc = run_cli(main, ["--manifest", str(tmp_path / "m.csv"), "--out", str(out),
+                        "--cache-dir", str(cache_dir)])
+    captured = capsys.readouterr()
+    assert rc == 1, captured.err
+    data = json.loads((out / "grades.json").read_text())
+    assert [s["grade"]["verdict"] for s in data["submissions"]] == ["consistent", "biased",
+                                                                   "biased"]
+    html = (out / "index.html").read_text()
+    assert "<img src=x" not in html and "&lt;img src=x onerror=alert(1)&gt;" in html
+    assert {p.name for p in tmp_path.iterdir()} == {"subs", "m.csv", "out"}
+
+    # 50 submissions of one scene/config, after the reference and calibration are cached.
+    for i in range(50):
+        (subs / f"copy{i:02d}.png").write_bytes((subs / "good.png").read_bytes())
+    t0 = time.perf_counter()
+    rc = run_cli(main, ["--scene", str(path), "--config", CONFIG, "--cache-dir",
+                        str(cache_dir), "--out", str(tmp_path / "out50"),
+                        *[str(subs / f"copy{i:02d}.png") for i in range(50)]])
+    seconds = time.perf_counter() - t0
+    print(f"50 submissions ({W}×{H}) graded in {seconds:.1f} s with everything cached")
+    assert rc == 0
