@@ -336,11 +336,21 @@ def test_dialect_check_catches_broken_files(tmp_path):
 
 
 def test_cornell_walls_face_inwards(parsed):
+    """The walls are wound outwards, as in the course's boxes, because the binary gives an
+    open mesh's boundary vertices the negated winding normal: the shading normals it
+    computes (our importer copies it) then face into the box, where the light is."""
+    from renderer.collada import load
+
     for name in CORNELL:
         for v, f, _ in parsed[name].meshes()[:5]:
             n = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
             inward = np.array([0.0, 0.75, 0.0]) - v[f].mean(axis=1)
-            assert np.all(np.einsum("ij,ij->i", n, inward) > 0), name
+            assert np.all(np.einsum("ij,ij->i", n, inward) < 0), name
+        scene = load(SCENES[name].path)
+        for wall, (a, b) in list(zip(scene.mesh_names, scene.mesh_ranges, strict=True))[:5]:
+            centre = scene.tri_vertices[a:b].mean(axis=(0, 1))
+            shading = scene.tri_normals[a:b].mean(axis=(0, 1))
+            assert shading @ (np.array([0.0, 0.75, 0.0]) - centre) > 0, (name, wall)
 
 
 def test_cornell_lights_share_one_power(parsed):
