@@ -31,25 +31,41 @@ homework write-ups use 0.35).  The staff solution (libpt31.so, at_least_one_boun
 continues with probability min(1, 10·Y(f)) of the sampled BSDF value instead, also divided
 out and also never before vertex 2; both are unbiased, only the noise differs.
 
-Random numbers: rand01(seed, pixel, sample, dim) with dim 0, 1 the position in the pixel
-and dims from 2 up drawn in a fixed order along the path, so the image does not depend on
-threads.
+Random numbers: rand01(seed, pixel, sample, dim), evaluated as `draw(stream, dim)`, with
+dim 0, 1 the position in the pixel and dims from 2 up drawn in a fixed order along the
+path, so the image does not depend on threads.
 """
 
 from __future__ import annotations
 
 import math
 
-from numba import njit
+from numba import njit, uint64
 
 from renderer.accel import any_hit, closest_hit, hit_normal, prim_material
 from renderer.bsdf import C_EMIT, C_KIND, bsdf_f, bsdf_sample, is_delta
 from renderer.lights import L_N, L_RAD, hit_area_light, is_delta_light, sample_light
-from renderer.rng import rand01
+from renderer.rng import _INV_2_53, _K_DIM, _K_PIXEL, _K_SAMPLE, _K_SEED, _S11, _mix
 from renderer.sampling import INV_2PI, onb, to_local, to_world, uniform_hemisphere
 from renderer.scene import MAT_EMISSION
 
 INF = math.inf
+
+
+@njit(cache=True, inline="always")
+def sample_stream(seed, pixel, sample):
+    """renderer.rng.hash4's key chain up to the dimension: computed once per camera
+    sample, so that `draw(stream, dim)` == rand01(seed, pixel, sample, dim) costs one mix
+    instead of four (tests/test_integrator.py checks the equality bit for bit)."""
+    h = _mix(uint64(seed) * _K_SEED + _K_PIXEL)
+    h = _mix(h + uint64(pixel) * _K_PIXEL)
+    return _mix(h + uint64(sample) * _K_SAMPLE)
+
+
+@njit(cache=True, inline="always")
+def draw(stream, dim):
+    """rand01(seed, pixel, sample, dim) for stream = sample_stream(seed, pixel, sample)."""
+    return float(_mix(stream + uint64(dim) * _K_DIM) >> _S11) * _INV_2_53
 
 
 @njit(cache=True)
@@ -103,7 +119,7 @@ def emitted(acc, mt, lt, prim, light, b1, b2, px, py, pz, dx, dy, dz):
 @njit(cache=True)
 def direct_importance(acc, has_prims, mt, lt, area_idx, ns_area, eps, m,
                       px, py, pz, tx, ty, tz, bx, by, bz, nx, ny, nz,
-                      wox, woy, woz, seed, pixel, sample, dim):
+                      wox, woy, woz, stream, dim):
     """`estimate_direct_lighting_importance`: ns_area samples of every non-delta light,
     one of every delta light, each weighted f·L·cos θ/pdf and kept if its shadow ray
     (tmin = eps, tmax = dist − eps) is clear.  Returns (r, g, b, shadow_rays, dim)."""
@@ -113,8 +129,8 @@ def direct_importance(acc, has_prims, mt, lt, area_idx, ns_area, eps, m,
         ns = 1 if is_delta_light(int(lt[i, 0])) else ns_area
         sr = sg = sb = 0.0
         for _ in range(ns):
-            u1 = rand01(seed, pixel, sample, dim)
-            u2 = rand01(seed, pixel, sample, dim + 1)
+            u1 = draw(stream, dim)
+            u2 = draw(stream, dim + 1)
             dim += 2
             wx, wy, wz, dist, pdf, er, eg, eb = sample_light(lt, i, px, py, pz, u1, u2)
             if pdf <= 0.0 or (er == 0.0 and eg == 0.0 and eb == 0.0):
@@ -142,15 +158,15 @@ def direct_importance(acc, has_prims, mt, lt, area_idx, ns_area, eps, m,
 @njit(cache=True)
 def direct_hemisphere(acc, has_prims, mt, lt, area_idx, ns_area, eps, m,
                       px, py, pz, tx, ty, tz, bx, by, bz, nx, ny, nz,
-                      wox, woy, woz, seed, pixel, sample, dim):
+                      wox, woy, woz, stream, dim):
     """`estimate_direct_lighting_hemisphere`: lights × ns_area uniform hemisphere rays
     (the homework's count), each adding the emission it hits times f·cos θ/(1/2π).
     Returns (r, g, b, rays, dim)."""
     n = lt.shape[0] * ns_area
     lr = lg = lb = 0.0
     for _ in range(n):
-        u1 = rand01(seed, pixel, sample, dim)
-        u2 = rand01(seed, pixel, sample, dim + 1)
+        u1 = draw(stream, dim)
+        u2 = draw(stream, dim + 1)
         dim += 2
         wix, wiy, wiz = uniform_hemisphere(u1, u2)
         wx, wy, wz = to_world(wix, wiy, wiz, tx, ty, tz, bx, by, bz, nx, ny, nz)
@@ -174,8 +190,7 @@ def direct_hemisphere(acc, has_prims, mt, lt, area_idx, ns_area, eps, m,
 
 @njit(cache=True)
 def path_radiance(acc, has_prims, mt, lt, area_idx, max_depth, accumulate, roulette,
-                  hemisphere, ns_area, eps, seed, pixel, sample,
-                  ox, oy, oz, dx, dy, dz, tmin, tmax):
+                  hemisphere, ns_area, eps, stream, ox, oy, oz, dx, dy, dz, tmin, tmax):
     """Radiance along one camera ray: (r, g, b, shadow_rays, bounce_rays)."""
     t, prim, b1, b2, light = trace(acc, has_prims, lt, area_idx, ox, oy, oz, dx, dy, dz,
                                    tmin, tmax)
@@ -205,12 +220,12 @@ def path_radiance(acc, has_prims, mt, lt, area_idx, max_depth, accumulate, roule
                 er, eg, eb, n, dim = direct_hemisphere(
                     acc, has_prims, mt, lt, area_idx, ns_area, eps, m, px, py, pz,
                     tx, ty, tz, bx, by, bz, nx, ny, nz, wox, woy, woz,
-                    seed, pixel, sample, dim)
+                    stream, dim)
             else:
                 er, eg, eb, n, dim = direct_importance(
                     acc, has_prims, mt, lt, area_idx, ns_area, eps, m, px, py, pz,
                     tx, ty, tz, bx, by, bz, nx, ny, nz, wox, woy, woz,
-                    seed, pixel, sample, dim)
+                    stream, dim)
             shadow += n
             lr += br * er
             lg += bg * eg
@@ -218,15 +233,15 @@ def path_radiance(acc, has_prims, mt, lt, area_idx, max_depth, accumulate, roule
         if j == max_depth and not delta:
             break
         if j >= 2 and roulette > 0.0:
-            u = rand01(seed, pixel, sample, dim)
+            u = draw(stream, dim)
             dim += 1
             if u < roulette:
                 break
             q = 1.0 / (1.0 - roulette)
             br, bg, bb = br * q, bg * q, bb * q
-        u1 = rand01(seed, pixel, sample, dim)
-        u2 = rand01(seed, pixel, sample, dim + 1)
-        u3 = rand01(seed, pixel, sample, dim + 2)
+        u1 = draw(stream, dim)
+        u2 = draw(stream, dim + 1)
+        u3 = draw(stream, dim + 2)
         dim += 3
         wix, wiy, wiz, pdf, fr, fg, fb = bsdf_sample(mt, m, wox, woy, woz, u1, u2, u3)
         if pdf <= 0.0:

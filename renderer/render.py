@@ -3,9 +3,14 @@
 `render(scene, config)` places the camera as the CS184 binary does, builds the BVH, and
 runs one numba kernel over the pixels (`prange`, dynamically scheduled in small chunks so
 that expensive pixels do not stall a thread).  Each pixel takes `spp` camera rays at
-uniformly random positions in the pixel (one ray: the pixel centre, as the starter code's
-`raytrace_pixel` does), or, with adaptive sampling (Part 5), batches of
-`adaptive_batch` rays until 1.96·σ/√n ≤ tol·μ on luminance or spp is reached.
+uniformly random positions in the pixel; with one ray it goes through the pixel centre, as
+the staff solution's `raytrace_pixel` does (libs/x64_linux/libpt31.so 0x121c7: ns_aa ≤ 1
+uses the offset (0.5, 0.5), else `gridSampler->get_sample()`).  With adaptive sampling
+(Part 5) the rays come in batches of `adaptive_batch`, and after every full batch the pixel
+stops if 1.96·σ/√n ≤ tol·μ on luminance, or at spp.  (The staff solution tests after
+samples batch+1, 2·batch+1, … and then stores n−1 as the count and divides the sum of n
+samples by n−1: pixels that stop early come out brighter by n/(n−1), 3% at the first test
+with its default batch of 32.)
 
 A sample that comes out NaN or infinite is dropped (not counted in the pixel) and
 counted in stats["nan_count"], so it can never reach the image.
@@ -24,11 +29,10 @@ from renderer.accel import Accel, build_accel
 from renderer.bsdf import material_table
 from renderer.camera import Camera, place
 from renderer.config import Config
-from renderer.integrator import normal_color, path_radiance
+from renderer.integrator import draw, normal_color, path_radiance, sample_stream
 from renderer.lights import light_table
 from renderer.raygen import camera_array, camera_ray
 from renderer.result import RenderResult
-from renderer.rng import rand01
 from renderer.sampling import luminance
 from renderer.scene import LIGHT_AREA, Scene
 
@@ -51,10 +55,11 @@ def _render_pixels(acc, has_prims, mt, lt, area_idx, cam, width, p0, p1,
         s1 = s2 = 0.0
         n = shadow = bounce = bad = 0
         for s in range(spp):
+            stream = sample_stream(seed, pix, s)
             if spp == 1:
                 u, v = 0.5, 0.5
             else:
-                u, v = rand01(seed, pix, s, 0), rand01(seed, pix, s, 1)
+                u, v = draw(stream, 0), draw(stream, 1)
             ox, oy, oz, dx, dy, dz = camera_ray(cam, row, col, u, v)
             if normals:
                 r, g, b = normal_color(acc, has_prims, lt, area_idx, ox, oy, oz, dx, dy, dz,
@@ -62,8 +67,7 @@ def _render_pixels(acc, has_prims, mt, lt, area_idx, cam, width, p0, p1,
             else:
                 r, g, b, ns, nb = path_radiance(
                     acc, has_prims, mt, lt, area_idx, max_depth, accumulate, roulette,
-                    hemisphere, ns_area, eps, seed, pix, s, ox, oy, oz, dx, dy, dz,
-                    tmin, tmax)
+                    hemisphere, ns_area, eps, stream, ox, oy, oz, dx, dy, dz, tmin, tmax)
                 shadow += ns
                 bounce += nb
             if not (math.isfinite(r) and math.isfinite(g) and math.isfinite(b)):

@@ -112,3 +112,26 @@ def test_non_finite_samples_are_dropped_and_counted(cornell):
     assert 0 < bad < r.stats["camera_rays"]
     assert int(r.count.sum()) == r.stats["camera_rays"] - bad
     assert np.all(np.isfinite(r.sum)) and np.all(np.isfinite(r.mean))
+
+
+def test_draw_is_rand01():
+    """The integrator's per-sample stream gives exactly renderer.rng.rand01's numbers."""
+    from numba import njit
+
+    from renderer.integrator import draw, sample_stream
+    from renderer.rng import rand01
+
+    @njit
+    def both(keys):
+        out = np.empty((keys.shape[0], 2))
+        for i in range(keys.shape[0]):
+            s, p, n, d = keys[i]
+            out[i, 0] = rand01(s, p, n, d)
+            out[i, 1] = draw(sample_stream(s, p, n), d)
+        return out
+
+    rng = np.random.default_rng(1)
+    keys = rng.integers(-2**62, 2**62, size=(20_000, 4))
+    keys[:1000] = rng.integers(0, 100, size=(1000, 4))
+    x = both(keys)
+    np.testing.assert_array_equal(x[:, 0], x[:, 1])
