@@ -1,0 +1,113 @@
+"""The report's figures (matplotlib, Agg, written as SVG through renderer.fsutil).
+
+SVGs are made reproducible (fixed hash salt, no date), so an unchanged run writes the same
+bytes.  Every figure function takes plain numbers and a path, and returns what it fitted,
+so the numbers in the HTML and in report.json are the ones drawn.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import matplotlib
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from renderer.fsutil import atomic_path
+
+matplotlib.rcParams["svg.hashsalt"] = "cs184-report"
+COLORS = {"ours": "#1f6fb4", "mitsuba": "#d1495b"}
+FONT = {"font.size": 10, "axes.titlesize": 11, "axes.labelsize": 10, "legend.fontsize": 9}
+
+
+@dataclass(frozen=True)
+class Series:
+    """One renderer's error series: samples per pixel, the error at each, and the seconds
+    each render took."""
+
+    label: str
+    spp: Sequence[float]
+    error: Sequence[float]
+    seconds: Sequence[float]
+    color: str = "#333333"
+
+
+def fit_loglog_slope(x: Sequence[float], y: Sequence[float]) -> float:
+    """Least-squares slope of log y against log x over the points where both are > 0
+    (NaN with fewer than two)."""
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    ok = (x > 0) & (y > 0) & np.isfinite(x) & np.isfinite(y)
+    if ok.sum() < 2:
+        return math.nan
+    return float(np.polyfit(np.log(x[ok]), np.log(y[ok]), 1)[0])
+
+
+def _figure(width: float, height: float, ncols: int = 1) -> tuple[Figure, list]:
+    with matplotlib.rc_context(FONT):
+        fig = Figure(figsize=(width, height), dpi=100, layout="constrained")
+        FigureCanvasAgg(fig)
+        axes = [fig.add_subplot(1, ncols, i + 1) for i in range(ncols)]
+    return fig, axes
+
+
+def _save(fig: Figure, path: str | os.PathLike) -> None:
+    with matplotlib.rc_context(FONT), atomic_path(path) as tmp:
+        fig.savefig(tmp, format="svg", metadata={"Date": None})
+
+
+def _positive(values: Sequence[float]) -> np.ndarray:
+    v = np.asarray(values, float)
+    return np.where(v > 0, v, np.nan)
+
+
+def convergence(path: str | os.PathLike, series: Sequence[Series], *,
+                ylabel: str = "relMSE") -> dict[str, float]:
+    """Two panels: error against spp (log-log, fitted slope per series, the −1 guide) and
+    error against seconds (the equal-time comparison).  Returns {label: slope}."""
+    fig, (ax_spp, ax_time) = _figure(8.4, 3.3, ncols=2)
+    slopes = {}
+    for s in series:
+        slope = fit_loglog_slope(s.spp, s.error)
+        slopes[s.label] = slope
+        y = _positive(s.error)
+        ax_spp.plot(s.spp, y, "o-", color=s.color, label=f"{s.label} (slope {slope:+.2f})")
+        ax_time.plot(_positive(s.seconds), y, "o-", color=s.color, label=s.label)
+    first = next((s for s in series if np.isfinite(_positive(s.error)).any()), None)
+    if first is not None:
+        x = np.asarray(first.spp, float)
+        y0 = _positive(first.error)
+        k = int(np.flatnonzero(np.isfinite(y0))[0])
+        ax_spp.plot(x, y0[k] * x[k] / x, ":", color="#888888", label="slope −1")
+    for ax, xlabel in ((ax_spp, "samples per pixel"), (ax_time, "render seconds")):
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel(ylabel)
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(loc="best")
+    ax_spp.set_title("error against samples")
+    ax_time.set_title("error against time (equal-time comparison)")
+    _save(fig, path)
+    return slopes
+
+
+def light_samples(path: str | os.PathLike, counts: Sequence[int], error: Sequence[float],
+                  seconds: Sequence[float]) -> None:
+    """Error and render time against samples per area light (-l), on log axes."""
+    fig, (ax,) = _figure(4.8, 3.2)
+    ax.plot(counts, _positive(error), "o-", color=COLORS["ours"], label="relMSE")
+    ax.set_xscale("log", base=2)
+    ax.set_yscale("log")
+    ax.set_xlabel("samples per area light (-l)")
+    ax.set_ylabel("relMSE against Mitsuba", color=COLORS["ours"])
+    ax.grid(True, which="both", alpha=0.3)
+    twin = ax.twinx()
+    twin.plot(counts, seconds, "s--", color="#555555", label="seconds")
+    twin.set_ylabel("render seconds")
+    lines = ax.get_lines() + twin.get_lines()
+    ax.legend(lines, [ln.get_label() for ln in lines], loc="upper center")
+    _save(fig, path)

@@ -1,0 +1,338 @@
+"""One scene's share of the report: the work it needs and the records it produces.
+
+`scene_work` lists, before anything renders, every item of a scene — each planned config
+(ours + Mitsuba + comparison), the Part 1 normal image, the convergence series — with the
+renders each item needs, so the estimate and the progress bars count the same things that
+run.  Each item's `run` returns a JSON-able record; `part_views` then regroups a scene's
+config records by homework part for the write-up.
+
+Every file goes below the report folder under a sanitized scene slug, never a name taken
+from the input.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import traceback
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from harness import plots
+from harness.compare import RELMSE_EPS, mean_and_variance
+from harness.configs import LIGHT_SWEEP, Plan, Planned
+from harness.pipeline import Preset, SceneRun, render_ours, render_reference, run_config
+from harness.render_cache import RenderCache, camera_digest
+from harness.report_cache import OutputCache
+from renderer.config import Config
+from renderer.imageio import write_png, write_rate_png
+from renderer.result import RenderResult
+from renderer.scene import LIGHT_NAMES, MATERIAL_NAMES
+
+NORMALS_SPP = 16
+CONVERGENCE_HIGH_FACTOR = 4  # the convergence reference has this many times ref_spp
+SEEDS = {"ours": 10, "mitsuba": 40, "high": 70}  # seed bases of the convergence series
+
+
+@dataclass
+class Context:
+    """What every item needs: the report folder being written, the preset, the caches and
+    the per-comparison α.  files: what the running item has written (for the output
+    cache)."""
+
+    folder: Path
+    preset: Preset
+    ref_cache: Path
+    ours: RenderCache
+    outputs: OutputCache
+    alpha: float
+    files: list[Path] = field(default_factory=list)
+
+    def output(self, path: Path) -> Path:
+        self.files.append(path)
+        return path
+
+    def digests(self, run: SceneRun, config: Config) -> dict:
+        """What an item's output depends on besides the code: scene, camera, config."""
+        return {"scene": self.ours.scene_digest(run.scene),
+                "camera": camera_digest(run.camera(config)), "config": config.key()}
+
+
+@dataclass
+class Item:
+    """One unit of progress.  ours: (config, shading) renders of ours; refs: (config, spp)
+    arguments of render_reference; compares: comparisons it makes (post-processing cost);
+    key: the output cache's key of its record and files."""
+
+    name: str
+    run: Callable[[], dict]
+    key: str
+    ours: list[tuple[Config, str]] = field(default_factory=list)
+    refs: list[tuple[Config, int]] = field(default_factory=list)
+    compares: int = 0
+
+
+@dataclass
+class SceneWork:
+    run: SceneRun
+    slug: str
+    plan: Plan
+    items: list[Item]
+
+
+def slugify(name: str, taken: set[str]) -> str:
+    """A file-name-safe, unique slug: letters, digits, '-' and '_' only, at most 48."""
+    base = re.sub(r"[^A-Za-z0-9_-]+", "-", name).strip("-_")[:48] or "scene"
+    slug, n = base, 2
+    while slug.lower() in taken:
+        slug, n = f"{base}-{n}", n + 1
+    taken.add(slug.lower())
+    return slug
+
+
+def _finite(x) -> float | None:
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def luminance_variance(result: RenderResult) -> float:
+    """Mean over pixels of the variance of the pixel estimate (luminance): the noise left
+    in the image, what roulette and light samples trade against time."""
+    _, term, ok = mean_and_variance(result)
+    return float(np.mean(term.var[ok])) if ok.any() else math.nan
+
+
+def relmse_against(test: RenderResult, ref: RenderResult) -> float:
+    """relMSE of test against ref with the reference's own noise removed:
+    mean(((t − r)² − Var r̄) / (r² + ε)), an unbiased estimate of the error against the
+    exact image (the test and the reference are independent)."""
+    t, r = test.mean, ref.mean
+    w = 1.0 / (r * r + RELMSE_EPS)
+    return float(np.mean(((t - r) ** 2 - ref.mean_variance) * w))
+
+
+def _rel(ctx: Context, path: Path) -> str:
+    return path.relative_to(ctx.folder).as_posix()
+
+
+# -- items ---------------------------------------------------------------------------------
+
+def config_item(ctx: Context, work_run: SceneRun, slug: str, planned: Planned) -> Item:
+    def run() -> dict:
+        record = {"name": planned.name, "part": planned.part, "title": planned.title,
+                  "args": str(planned.config), "anchor": f"{slug}--{planned.name}"}
+        out = run_config(work_run, planned, ctx.preset, cache_dir=ctx.ref_cache,
+                         alpha=ctx.alpha, ours_cache=ctx.ours)
+        folder = ctx.folder / "img" / slug
+        images = {"ours": ctx.output(folder / f"{planned.name}-ours.png"),
+                  "mitsuba": ctx.output(folder / f"{planned.name}-mitsuba.png")}
+        write_png(images["ours"], out.ours.mean, watermark=False)
+        write_png(images["mitsuba"], out.ref.mean, watermark=False)
+        maps = out.comparison.write_maps(folder, prefix=f"{planned.name}-")
+        images.update({k: ctx.output(Path(v)) for k, v in maps.items()})
+        cfg = planned.config
+        st = out.ours.stats
+        record.update({
+            "verdict": out.comparison.verdict,
+            "summary": out.comparison.summary(),
+            "comparison": out.comparison.to_dict(),
+            "ours": {"seconds": st.get("seconds"), "mrays_per_s": st.get("mrays_per_s"),
+                     "nan_count": int(st.get("nan_count", 0)), "cache": st.get("cache"),
+                     "mean_spp": float(out.ours.count.mean()), "spp": cfg.spp,
+                     "variance": _finite(luminance_variance(out.ours)),
+                     "relmse_corrected": _finite(relmse_against(out.ours, out.ref))},
+            "mitsuba": {"seconds": out.ref.stats.get("seconds"),
+                        "cache": out.ref.stats.get("cache"),
+                        "spp": out.ref.stats.get("spp"),
+                        "components": out.ref.stats.get("components", 1)},
+            "images": {k: _rel(ctx, Path(v)) for k, v in images.items()},
+        })
+        if cfg.adaptive:
+            rate = ctx.output(folder / f"{planned.name}-rate.png")
+            write_rate_png(rate, out.ours.count, cfg.spp)
+            record["images"]["rate"] = _rel(ctx, rate)
+            record["adaptive"] = {"budget_spp": cfg.spp, "batch": cfg.adaptive_batch,
+                                  "tolerance": cfg.adaptive_tol,
+                                  "samples_saved": 1.0 - float(out.ours.count.mean()) / cfg.spp,
+                                  "min_spp": int(out.ours.count.min()),
+                                  "max_spp": int(out.ours.count.max())}
+        return record
+
+    key = ctx.outputs.key({"item": "config", "name": planned.name, "slug": slug,
+                           "preset": ctx.preset.name, "ref_spp": ctx.preset.ref_spp,
+                           "block": ctx.preset.block, "alpha": ctx.alpha,
+                           **ctx.digests(work_run, planned.config)})
+    return Item(planned.name, _guarded(run, planned.name, planned), key,
+                [(planned.config, "radiance")], [(planned.config, ctx.preset.ref_spp)],
+                compares=1)
+
+
+def _guarded(fn: Callable[[], dict], name: str, planned: Planned | None = None
+             ) -> Callable[[], dict]:
+    """Run an item; an exception becomes an "error" record (shown, counted as failed) so
+    one broken config does not lose the rest of the report."""
+    def run() -> dict:
+        try:
+            return fn()
+        except Exception as err:  # noqa: BLE001 - recorded and shown, never hidden
+            record = {"name": name, "verdict": "error", "error": f"{type(err).__name__}: {err}",
+                      "traceback": traceback.format_exc(limit=6)}
+            if planned is not None:
+                record.update({"part": planned.part, "title": planned.title,
+                               "args": str(planned.config)})
+            return record
+    return run
+
+
+def normals_config(preset: Preset) -> Config:
+    return preset.base().with_(spp=min(NORMALS_SPP, preset.spp))
+
+
+def normals_item(ctx: Context, work_run: SceneRun, slug: str) -> Item:
+    cfg = normals_config(ctx.preset)
+
+    def run() -> dict:
+        result = ctx.ours.render(work_run.scene, cfg, accel=work_run.accel,
+                                 camera=work_run.camera(cfg), shading="normals")
+        path = ctx.output(ctx.folder / "img" / slug / "normals.png")
+        write_png(path, result.mean, watermark=False)
+        return {"name": "normals", "image": _rel(ctx, path), "args": str(cfg),
+                "seconds": result.stats.get("seconds")}
+
+    key = ctx.outputs.key({"item": "normals", "slug": slug, **ctx.digests(work_run, cfg)})
+    return Item("normals", _guarded(run, "normals"), key, [(cfg, "normals")])
+
+
+def convergence_config(plan: Plan) -> Planned | None:
+    """The config whose error curve the write-up shows: 5 bounces where the scene has
+    interreflection, else direct lighting."""
+    by_name = {p.name: p for p in plan.configs}
+    return by_name.get("depth_5") or by_name.get("direct_light")
+
+
+def spp_series(spp: int) -> list[int]:
+    """2, 4, 8, … spp.  Not 1: one sample is the pixel centre in CS184 (and ours), a
+    different estimator from the pixel average the reference converges to."""
+    return [1 << k for k in range(1, int(math.log2(max(2, spp))) + 1)]
+
+
+def convergence_item(ctx: Context, work_run: SceneRun, slug: str, planned: Planned) -> Item:
+    """relMSE of ours and of Mitsuba at 2, 4, 8, … spp against an independent Mitsuba
+    reference with CONVERGENCE_HIGH_FACTOR × ref_spp; every point has its own seed."""
+    base = planned.config
+    series = spp_series(ctx.preset.spp)
+    ours = [base.with_(spp=n, seed=SEEDS["ours"] + k) for k, n in enumerate(series)]
+    mits = [(base.with_(seed=SEEDS["mitsuba"] + k), n) for k, n in enumerate(series)]
+    high = (base.with_(seed=SEEDS["high"]), ctx.preset.ref_spp * CONVERGENCE_HIGH_FACTOR)
+
+    def run() -> dict:
+        ref = render_reference(work_run, high[0], high[1], cache_dir=ctx.ref_cache)
+        rows = {"ours": [], "mitsuba": []}
+        for cfg in ours:
+            r = render_ours(work_run, cfg, ctx.ours)
+            rows["ours"].append((cfg.spp, relmse_against(r, ref), r.stats["seconds"]))
+        for cfg, n in mits:
+            r = render_reference(work_run, cfg, n, cache_dir=ctx.ref_cache)
+            rows["mitsuba"].append((n, relmse_against(r, ref), r.stats["seconds"]))
+        drawn = [plots.Series(label, [p[0] for p in pts], [p[1] for p in pts],
+                              [p[2] for p in pts], plots.COLORS[key])
+                 for key, label, pts in (("ours", "ours", rows["ours"]),
+                                         ("mitsuba", "Mitsuba", rows["mitsuba"]))]
+        path = ctx.output(ctx.folder / "plots" / f"{slug}-convergence.svg")
+        slopes = plots.convergence(path, drawn, ylabel="relMSE (reference noise removed)")
+        return {"name": "convergence", "config": planned.name, "title": planned.title,
+                "reference_spp": high[1], "plot": _rel(ctx, path),
+                "slopes": {"ours": _finite(slopes["ours"]),
+                           "mitsuba": _finite(slopes["Mitsuba"])},
+                "series": {k: [{"spp": n, "relmse": _finite(e), "seconds": s}
+                               for n, e, s in v] for k, v in rows.items()}}
+
+    key = ctx.outputs.key({"item": "convergence", "slug": slug, "series": series,
+                           "high_spp": high[1], **ctx.digests(work_run, base)})
+    return Item("convergence", _guarded(run, "convergence"), key,
+                [(c, "radiance") for c in ours], [*mits, high])
+
+
+def scene_work(ctx: Context, run: SceneRun, slug: str) -> SceneWork:
+    plan = run.plan(ctx.preset)
+    items = [config_item(ctx, run, slug, p) for p in plan.configs]
+    items.append(normals_item(ctx, run, slug))
+    conv = convergence_config(plan)
+    if conv is not None:
+        items.append(convergence_item(ctx, run, slug, conv))
+    return SceneWork(run, slug, plan, items)
+
+
+# -- what the scene is ---------------------------------------------------------------------
+
+def describe(run: SceneRun, preset: Preset) -> dict:
+    """Contents of the scene with the semantics each light and material is rendered with
+    (taken from the Mitsuba export, the one place that maps them)."""
+    from harness.mitsuba import LIGHT_SEMANTICS, MATERIAL_SEMANTICS, build_export
+
+    scene = run.scene
+    lights = [{"name": scene.lights.names[i] if i < len(scene.lights.names) else f"light{i}",
+               "kind": LIGHT_NAMES[int(k)], "semantics": LIGHT_SEMANTICS[int(k)][1],
+               "radiance": [float(x) for x in scene.lights.radiance[i]]}
+              for i, k in enumerate(scene.lights.kind)]
+    kinds = sorted({int(k) for k in scene.materials.kind})
+    materials = [{"kind": MATERIAL_NAMES[k],
+                  "count": int(np.count_nonzero(scene.materials.kind == k)),
+                  "semantics": MATERIAL_SEMANTICS[k][1]} for k in kinds]
+    try:
+        notes = list(build_export(scene, run.camera(preset.base()), max_depth=1).meta["notes"])
+    except Exception as err:  # noqa: BLE001 - the configs will show the same failure
+        notes = [f"Mitsuba export failed: {type(err).__name__}: {err}"]
+    return {"triangles": scene.n_triangles, "spheres": scene.n_spheres,
+            "meshes": len(scene.mesh_names), "lights": lights, "materials": materials,
+            "notes": notes, "load_seconds": run.load_seconds}
+
+
+# -- the write-up's views of a scene's records ---------------------------------------------
+
+def part_views(ctx: Context, slug: str, records: dict[str, dict]) -> dict:
+    """Regroup a scene's config records (by name) per homework part, with the derived
+    figures each part talks about: noise, time, efficiency, samples saved."""
+    ok = {n: r for n, r in records.items() if r.get("verdict") != "error"}
+    light = [f"light_samples_{n}" for n in LIGHT_SWEEP]
+
+    def present(names: list[str]) -> list[str]:
+        return [n for n in names if n in records]
+
+    views: dict = {
+        "direct": present(["direct_light", "direct_hemisphere"]),
+        "light_series": present(light),
+        "depths": present(["zero_bounce"] + [f"depth_{m}" for m in range(1, 6)]
+                          + ["depth_100_rr"]),
+        "bounces": present([f"bounce_{m}" for m in range(1, 6)]),
+        "roulette": None, "adaptive": "adaptive" if "adaptive" in ok else None,
+        "light_plot": None,
+    }
+    series = [ok[n] for n in light if n in ok]
+    if len(series) >= 2:
+        path = ctx.folder / "plots" / f"{slug}-light-samples.svg"
+        plots.light_samples(path, [int(r["name"].rsplit("_", 1)[1]) for r in series],
+                            [r["ours"]["relmse_corrected"] or math.nan for r in series],
+                            [r["ours"]["seconds"] for r in series])
+        views["light_plot"] = _rel(ctx, path)
+    if "depth_5" in ok and "depth_5_rr" in ok:
+        a, b = ok["depth_5"]["ours"], ok["depth_5_rr"]["ours"]
+        views["roulette"] = {
+            "without": "depth_5", "with": "depth_5_rr",
+            "time_ratio": _ratio(b["seconds"], a["seconds"]),
+            "variance_ratio": _ratio(b["variance"], a["variance"]),
+            # efficiency = 1 / (variance × time); > 1: roulette gives more per second
+            "efficiency_ratio": _ratio(_product(a["variance"], a["seconds"]),
+                                       _product(b["variance"], b["seconds"]))}
+    return views
+
+
+def _product(a: float | None, b: float | None) -> float | None:
+    return None if a is None or b is None else a * b
+
+
+def _ratio(a: float | None, b: float | None) -> float | None:
+    return None if a is None or not b else _finite(a / b)
