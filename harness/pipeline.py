@@ -8,6 +8,7 @@ a `SceneRun` holds what is computed once per scene (the loaded scene, its BVH, i
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,7 +26,12 @@ DEFAULT_CACHE = Path(".cache") / "reference"
 @dataclass(frozen=True)
 class Preset:
     """name; image size; our spp; the reference's spp (more: a sharper test); Welch block
-    size in pixels; family-wise α of one comparison."""
+    size in pixels; family-wise α of one comparison; view: the -r W H whose field of view
+    the camera takes (None: width × height itself).
+
+    The binary's field of view narrows with -r (DESIGN.md): at 96×72 it is a 6° crop of
+    the scene.  With view = (480, 360) a small preset shows what `-r 480 360` shows, at
+    fewer pixels: each pixel's expectation is the mean of the 480×360 pixels it covers."""
 
     name: str
     width: int
@@ -34,6 +40,7 @@ class Preset:
     ref_spp: int
     block: int = 8
     alpha: float = 0.01
+    view: tuple[int, int] | None = None
 
     def base(self, seed: int = 0) -> Config:
         return Config(spp=self.spp, light_samples=1, width=self.width, height=self.height,
@@ -42,7 +49,7 @@ class Preset:
 
 PRESETS = {
     "ci": Preset("ci", 48, 36, 64, 256, block=12),
-    "quick": Preset("quick", 96, 72, 64, 256, block=8),
+    "quick": Preset("quick", 96, 72, 64, 256, block=8, view=(480, 360)),
     "full": Preset("full", 480, 360, 256, 2048, block=16),
 }
 
@@ -56,9 +63,10 @@ class SceneRun:
     scene: Scene
     accel: object = field(repr=False, default=None)
     load_seconds: float = 0.0
+    view: tuple[int, int] | None = None  # see Preset.view
 
     @classmethod
-    def load(cls, path: str | Path) -> SceneRun:
+    def load(cls, path: str | Path, view: tuple[int, int] | None = None) -> SceneRun:
         from renderer.accel import build_accel
         from renderer.collada import load
 
@@ -66,13 +74,16 @@ class SceneRun:
         path = Path(path)
         scene = load(path)
         accel = build_accel(scene)
-        return cls(path.stem, path, scene, accel, time.perf_counter() - t0)
+        return cls(path.stem, path, scene, accel, time.perf_counter() - t0, view)
 
     def plan(self, preset: Preset, seed: int = 0) -> Plan:
         return plan(self.scene, preset.base(seed))
 
     def camera(self, config: Config) -> Camera:
-        return place(self.scene, config.width, config.height)
+        if self.view is None:
+            return place(self.scene, config.width, config.height)
+        return dataclasses.replace(place(self.scene, *self.view), width=config.width,
+                                   height=config.height)
 
 
 @dataclass
@@ -89,10 +100,15 @@ class Outcome:
         return self.comparison.verdict == "consistent"
 
 
-def render_ours(run: SceneRun, config: Config) -> RenderResult:
+def render_ours(run: SceneRun, config: Config, cache=None) -> RenderResult:
+    """Our render of `config`; through `cache` (a harness.render_cache.RenderCache) when
+    given, so an unchanged renderer never renders the same thing twice."""
+    camera = run.camera(config)
+    if cache is not None:
+        return cache.render(run.scene, config, accel=run.accel, camera=camera)
     from renderer.render import render
 
-    return render(run.scene, config, accel=run.accel)
+    return render(run.scene, config, accel=run.accel, camera=camera)
 
 
 def render_reference(run: SceneRun, config: Config, ref_spp: int, *,
@@ -103,16 +119,20 @@ def render_reference(run: SceneRun, config: Config, ref_spp: int, *,
     the fixed-spp one."""
     from harness.reference import reference
 
-    cfg = config.with_(spp=ref_spp, adaptive_batch=0, seed=config.seed + 1_000_003)
-    return reference(run.scene, run.camera(config), cfg, cache_dir=cache_dir,
-                     refresh=refresh)
+    return reference(run.scene, run.camera(config), reference_config(config, ref_spp),
+                     cache_dir=cache_dir, refresh=refresh)
+
+
+def reference_config(config: Config, ref_spp: int) -> Config:
+    """The config Mitsuba renders as `config`'s reference (its own seed, fixed spp)."""
+    return config.with_(spp=ref_spp, adaptive_batch=0, seed=config.seed + 1_000_003)
 
 
 def run_config(run: SceneRun, planned: Planned, preset: Preset, *,
                cache_dir: Path = DEFAULT_CACHE, refresh: bool = False,
-               alpha: float | None = None) -> Outcome:
+               alpha: float | None = None, ours_cache=None) -> Outcome:
     """Render ours and the reference for one planned config and compare them."""
-    ours = render_ours(run, planned.config)
+    ours = render_ours(run, planned.config, ours_cache)
     ref = render_reference(run, planned.config, preset.ref_spp, cache_dir=cache_dir,
                            refresh=refresh)
     comparison = compare(ours, ref, block=preset.block,
