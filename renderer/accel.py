@@ -500,17 +500,21 @@ def _slab4(typingctx, nb, cur, nx, ny, nz, ox, oy, oz, ix, iy, iz, tmin, tmax):
 
 
 @intrinsic
-def _prefetch(typingctx, arr, i):
-    """Ask the cache for row i of a C-contiguous array (its first two cache lines), so a
-    pushed node or leaf is on its way from memory while nearer ones are visited.  A hint
-    only: it never faults, even for an index past the end."""
+def _prefetch_child(typingctx, nb, data, ref, cnt):
+    """Ask the cache for a pushed child: record `ref` of nb when cnt < 0, else slot `ref`
+    of data (two cache lines either way), so it is on its way from memory while nearer
+    nodes are visited.  Branch-free, and a hint only: it never faults."""
     def codegen(context, builder, sig, args):
-        aryty = sig.args[0]
-        ary = context.make_array(aryty)(context, builder, value=args[0])
         intp = context.get_value_type(types.intp)
-        stride = cgutils.unpack_tuple(builder, ary.strides)[0]
-        idx = context.cast(builder, args[1], sig.args[1], types.intp)
-        addr = builder.add(builder.ptrtoint(ary.data, intp), builder.mul(idx, stride))
+
+        def row_address(k):
+            ary = context.make_array(sig.args[k])(context, builder, value=args[k])
+            stride = cgutils.unpack_tuple(builder, ary.strides)[0]
+            idx = context.cast(builder, args[2], sig.args[2], types.intp)
+            return builder.add(builder.ptrtoint(ary.data, intp), builder.mul(idx, stride))
+
+        is_record = builder.icmp_signed("<", args[3], ir.Constant(args[3].type, 0))
+        addr = builder.select(is_record, row_address(0), row_address(1))
         i32 = ir.IntType(32)
         fnty = ir.FunctionType(ir.VoidType(), [ir.PointerType(), i32, i32, i32])
         fn = cgutils.get_or_insert_function(builder.module, fnty, "llvm.prefetch.p0")
@@ -521,17 +525,7 @@ def _prefetch(typingctx, arr, i):
                               ir.Constant(i32, 1)])
         return context.get_dummy_value()
 
-    return types.none(arr, i), codegen
-
-
-@njit(cache=True, inline="always")
-def _push(stack_ref, stack_cnt, stack_t, pos, links, cur, j, t, nb, data):
-    ref, cnt = links[cur, 6, j], links[cur, 7, j]
-    stack_ref[pos], stack_cnt[pos], stack_t[pos] = ref, cnt, t
-    if cnt < 0:
-        _prefetch(nb, ref)
-    else:
-        _prefetch(data, ref)
+    return types.none(nb, data, ref, cnt), codegen
 
 
 @njit(cache=True, inline="always")
@@ -576,11 +570,15 @@ def _traverse(acc, ox, oy, oz, dx, dy, dz, tmin, tmax, shadow, counters):
         else:
             n_hit, p0, p1, p2, p3, t0, t1, t2, t3 = _slab4(
                 nb, cur, nx, ny, nz, ox, oy, oz, ix, iy, iz, tmin, best_t)
-            # hit children go to the stack sorted farthest first (nearest on top)
-            _push(stack_ref, stack_cnt, stack_t, sp + p0, links, cur, 0, t0, nb, data)
-            _push(stack_ref, stack_cnt, stack_t, sp + p1, links, cur, 1, t1, nb, data)
-            _push(stack_ref, stack_cnt, stack_t, sp + p2, links, cur, 2, t2, nb, data)
-            _push(stack_ref, stack_cnt, stack_t, sp + p3, links, cur, 3, t3, nb, data)
+            # hit children go to the stack sorted farthest first (nearest on top).  Written
+            # out here, not in a helper taking the arrays: passing arrays into an inlined
+            # function can leave reference-count updates in this loop.
+            offsets, dists = (p0, p1, p2, p3), (t0, t1, t2, t3)
+            for j in range(4):
+                pos = sp + offsets[j]
+                ref, cnt_j = links[cur, 6, j], links[cur, 7, j]
+                stack_ref[pos], stack_cnt[pos], stack_t[pos] = ref, cnt_j, dists[j]
+                _prefetch_child(nb, data, ref, cnt_j)
             sp += n_hit
         # pop the nearest pending node that can still hold a hit no farther than best_t
         while sp > 0:
