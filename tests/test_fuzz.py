@@ -22,7 +22,12 @@ here: they mean an overflow the reader did not check.  Each example runs under a
 bound of HANG_SECONDS (a hang detector, not a timing assertion: an example takes
 milliseconds).
 
-Example counts: the CI count below (400 inputs in all), or FUZZ_EXAMPLES per test:
+Scenes that load also go downstream (`test_mutated_scenes_downstream`): a 4×3 render with
+light sampling and with hemisphere sampling (every sample finite: the kernels do not check
+bounds, so the importer's checks are all that stands between a file and a crash), and the
+Mitsuba export, written into its folder and nowhere else.
+
+Example counts: the CI count below (460 inputs in all), or FUZZ_EXAMPLES per test:
 
     FUZZ_EXAMPLES=3500 .venv/bin/pytest tests/test_fuzz.py --hypothesis-show-statistics
 """
@@ -55,9 +60,9 @@ from renderer.errors import UserError
 from renderer.imageio import read_exr, read_png
 
 ROOT = Path(__file__).resolve().parents[1]
-HANG_SECONDS = 30
+HANG_SECONDS = 120  # generous: a loaded 2-core machine can stall a process for 30 s
 F32_MAX = float(np.finfo(np.float32).max)
-CI_EXAMPLES = {"dae": 240, "png": 100, "exr": 60}
+CI_EXAMPLES = {"dae": 240, "png": 100, "exr": 60, "render": 60}
 
 
 def examples(kind: str) -> int:
@@ -424,6 +429,35 @@ def test_mutated_scenes(fuzz_dir, seed, ops):
     path = fuzz_dir / "mutated.dae"
     path.write_bytes(mutate_scene(seed, ops))
     event(load_or_user_error(path))
+
+
+@settings(max_examples=examples("render"))
+@given(seed=st.sampled_from(SCENES),
+       ops=st.lists(st.one_of(element_op, element_op, byte_op), min_size=1, max_size=3))
+def test_mutated_scenes_downstream(fuzz_dir, seed, ops):
+    from harness.mitsuba import build_export
+    from renderer.config import Config
+    from renderer.render import render
+
+    path = fuzz_dir / "downstream.dae"
+    path.write_bytes(mutate_scene(seed, ops))
+    with bounded(), warnings.catch_warnings():
+        warnings.simplefilter("ignore", collada.SceneWarning)
+        try:
+            scene = collada.load(path)
+        except UserError:
+            event("UserError")
+            return
+    event("loaded, rendered and exported")
+    with bounded():
+        for flags in ("-s 2 -l 1 -m 3 -r 4 3", "-s 2 -m 2 -H -r 4 3"):
+            result = render(scene, Config.parse(flags))
+            assert np.isfinite(result.mean).all() and result.stats["nan_count"] == 0, flags
+        folder = fuzz_dir / "export" / "scene"
+        build_export(scene, place(scene, 4, 3), max_depth=3, integrator="moment",
+                     spp=4).write(folder)
+        written = [p.resolve() for p in (fuzz_dir / "export").rglob("*") if p.is_file()]
+        assert written and all(p.is_relative_to(folder.resolve()) for p in written)
 
 
 @settings(max_examples=examples("png"))

@@ -109,6 +109,8 @@ CLI_CASES = [
     ("harness.report", ["--scenes", "MISSING.dae"], "no such scene file or folder"),
     ("harness.report", ["--scenes", "EMPTY_DIR"], "folder holds no .dae scene files"),
     _known("harness.report", ["--bogus"], ARGPARSE_USAGE),
+    _known("harness.bench", [], "with no arguments it prints its usage on stdout and exits 2 "
+           "with nothing on stderr; reported to the lead"),
     ("harness.bench", ["nope"], "unknown benchmark 'nope'"),
     ("harness.bench", ["all", "x"], "`all` takes no arguments"),
     _known("harness.bench", ["render", "--bogus"], ARGPARSE_USAGE),
@@ -412,7 +414,8 @@ sys.exit(run_cli(main))
 def test_signal_inside_an_atomic_write_keeps_the_old_file(tmp_path, sig):
     """SIGINT: KeyboardInterrupt, the temporary is removed, exit 130.  SIGTERM: Python's
     default kills at once; the target is still the old file and the temporary is left
-    as `.NAME.*.tmp.SUFFIX`, a name no reader looks up."""
+    as `.NAME.*.tmp.SUFFIX`, a name no reader looks up.  (Should run_cli turn SIGTERM into
+    a clean exit 143, the temporary goes too; the test accepts that.)"""
     target = tmp_path / "entry.exr"
     target.write_bytes(b"the previous complete file")
     proc = subprocess.run([sys.executable, "-c", ATOMIC_SCRIPT, str(target), sig], cwd=ROOT,
@@ -421,6 +424,8 @@ def test_signal_inside_an_atomic_write_keeps_the_old_file(tmp_path, sig):
     litter = sorted(p.name for p in tmp_path.iterdir() if p != target)
     if sig == "SIGINT":
         assert proc.returncode == 130 and proc.stderr.strip().endswith(": interrupted")
+        assert litter == []
+    elif proc.returncode == 143:
         assert litter == []
     else:
         assert proc.returncode == -signal.SIGTERM
@@ -798,7 +803,7 @@ def test_report_killed_midway_resumes_from_the_cache(tmp_path):
             assert time.monotonic() < deadline, "the second run cached nothing"
             time.sleep(0.2)
         proc.send_signal(signal.SIGTERM)
-        assert proc.wait(timeout=120) == -signal.SIGTERM
+        assert proc.wait(timeout=120) in (-signal.SIGTERM, 143)
     finally:
         proc.kill()
     assert {p: p.read_bytes() for p in _files(out)} == report_a
