@@ -19,6 +19,7 @@ counted in stats["nan_count"], so it can never reach the image.
 from __future__ import annotations
 
 import math
+import threading
 import time
 
 import numba
@@ -37,19 +38,18 @@ from renderer.sampling import luminance
 from renderer.scene import LIGHT_AREA, Scene
 
 EPS_REL = 1e-6  # ray-offset ε as a fraction of the scene's size (bounce and shadow rays)
-CHUNK = 16  # pixels per dynamically scheduled work item
+CHUNK = 16  # pixels per dynamically scheduled work item (one launch covers the image)
 STAT_CAMERA, STAT_SHADOW, STAT_BOUNCE, STAT_NAN = 0, 1, 2, 3
 SHADINGS = ("radiance", "normals")
 
 
-@njit(cache=True, parallel=True)
-def _render_pixels(acc, has_prims, mt, lt, area_idx, cam, width, p0, p1,
+@njit(cache=True, parallel=True, nogil=True)
+def _render_pixels(acc, has_prims, mt, lt, area_idx, cam, width, npix,
                    spp, batch, tol, max_depth, accumulate, roulette, hemisphere, ns_area,
                    eps, seed, normals, out_sum, out_sq, out_count, out_stats):
-    """Render pixels p0 … p1−1 (row-major, top row first) into the output arrays."""
+    """Render pixels 0 … npix−1 (row-major, top row first) into the output arrays."""
     tmin, tmax = cam[-2], cam[-1]
-    for k in prange(p1 - p0):
-        pix = p0 + k
+    for pix in prange(npix):
         row, col = pix // width, pix % width
         sr = sg = sb = qr = qg = qb = 0.0
         s1 = s2 = 0.0
@@ -118,7 +118,7 @@ def render(scene: Scene, config: Config, *, accel: Accel | None = None,
     accel: a prebuilt BVH of this scene (default: the SAH build).  camera: default
     `renderer.camera.place(scene, width, height)`, the binary's placement.  shading:
     "radiance" (light transport) or "normals" (the Part 1 debug image).  progress: a tqdm
-    bar over pixel rows, shown once a render has run for a second."""
+    bar over image rows on stderr, shown once a render has run for a second."""
     if shading not in SHADINGS:
         raise ValueError(f"unknown shading {shading!r}; choose one of {SHADINGS}")
     start = time.perf_counter()
@@ -146,16 +146,8 @@ def render(scene: Scene, config: Config, *, accel: Accel | None = None,
     if config.threads:
         numba.set_num_threads(min(config.threads, numba.config.NUMBA_NUM_THREADS))
     try:
-        rows_per_call = max(1, math.ceil(height / 100))
-        bar = _progress_bar(height, progress)
-        with numba.parallel_chunksize(CHUNK):
-            for r0 in range(0, height, rows_per_call):
-                r1 = min(height, r0 + rows_per_call)
-                _render_pixels(*args, r0 * width, r1 * width, *params)
-                if bar is not None:
-                    bar.update(r1 - r0)
-        if bar is not None:
-            bar.close()
+        with numba.parallel_chunksize(CHUNK), _Progress(out_stats, width, height, progress):
+            _render_pixels(*args, npix, *params)
     finally:
         numba.set_num_threads(threads_before)
     seconds = time.perf_counter() - start
@@ -180,9 +172,35 @@ def render(scene: Scene, config: Config, *, accel: Accel | None = None,
                         count, stats, extra)
 
 
-def _progress_bar(rows: int, enabled: bool):
-    if not enabled:
-        return None
-    from tqdm import tqdm
+class _Progress:
+    """A tqdm bar of image rows done, for renders that run longer than a second.
 
-    return tqdm(total=rows, unit="row", delay=1.0, leave=False, desc="render")
+    The kernel runs as one parallel launch (one barrier, so a descheduled thread costs
+    nothing until the very end) with the GIL released; this thread polls how many pixels
+    have written their camera-ray count."""
+
+    def __init__(self, out_stats: np.ndarray, width: int, height: int, enabled: bool):
+        self.stats, self.width, self.height, self.enabled = out_stats, width, height, enabled
+        self.stop = threading.Event()
+
+    def __enter__(self):
+        if self.enabled:
+            self.thread = threading.Thread(target=self._run, daemon=True)
+            self.thread.start()
+        return self
+
+    def _run(self) -> None:
+        from tqdm import tqdm
+
+        with tqdm(total=self.height, unit="row", delay=1.0, leave=False, desc="render") as bar:
+            while not self.stop.wait(0.25):
+                bar.update(self._rows() - bar.n)
+            bar.update(self._rows() - bar.n)
+
+    def _rows(self) -> int:
+        return int(np.count_nonzero(self.stats[:, STAT_CAMERA])) // self.width
+
+    def __exit__(self, *exc) -> None:
+        if self.enabled:
+            self.stop.set()
+            self.thread.join()
