@@ -9,6 +9,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+import hypothesis_profiles  # noqa: F401  (registers and loads the profiles)
 import pytest
 
 CS184_DIR = Path(os.environ.get("CS184_SCENES")

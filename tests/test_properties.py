@@ -1,0 +1,834 @@
+"""Property tests of ray–triangle, ray–sphere and the BVH (hypothesis).
+
+Every property is a plain `check_*` function of a kernel and a generated case that raises
+AssertionError naming the ray and the primitive (as exact float reprs) when it fails;
+the `@given` tests run it on the renderer's kernels, and the planted-bug tests run it on a
+broken copy (a sign error in Möller–Trumbore, the textbook sphere quadratic, a BVH that
+stops at the first hit) through `hypothesis.find`, which returns the shrunk, minimal
+failing case.
+
+References and tolerances.  The exact reference evaluates the same geometry in rational
+arithmetic (fractions.Fraction on the exact values of the float inputs; the sphere's
+square root in 60-digit decimal), so its answer is the true answer for those inputs.  A
+float64 kernel may differ from it only inside a band whose width follows the kernel's
+rounding error: ε = 2⁻⁵³ times C_EXACT times the problem's size L and its condition
+number κ (for a triangle κ = |e1||e2||d| / |det|, which grows for grazing rays and
+slivers; for a sphere the tangency band is C·ε·Λ·r with Λ = |o| + |c| + r, where the
+stable discriminant of Haines et al. keeps its accuracy; the textbook b² − 4ac needs
+C·ε·Λ² and so fails for small spheres seen from afar).  Outside the band hit/miss must
+agree and t must agree within the same error bound.  Mitsuba (llvm_ad_rgb) intersects in
+float32: the cases sent to it have float32 inputs, unit directions and tmin = 0
+(Mitsuba's rays have no tmin), and agreement is required outside a band of C_MITSUBA
+float32 ulps (ε = 2⁻²⁴), i.e. "except within a stated distance of an edge": C_MITSUBA·
+2⁻²⁴·κ·L for triangles, C_MITSUBA·2⁻²⁴·Λ² of r² − h² for spheres.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from decimal import Decimal, localcontext
+from fractions import Fraction
+
+import numpy as np
+import pytest
+from hypothesis import find, given, note, settings
+from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
+from hypothesis_profiles import examples
+from numba import njit
+
+from renderer.accel import _traverse, any_hit, build_accel, closest_hit
+from renderer.intersect import ray_sphere, ray_triangle, sphere_rows, triangle_rows
+from renderer.scene import CameraSpec, empty_materials, make_lights, make_scene
+
+EPS64 = 2.0 ** -53
+EPS32 = 2.0 ** -24
+C_EXACT = 64  # float64 kernels against the exact reference: ulps of slack
+C_MITSUBA = 256  # float32 Mitsuba against our kernels
+FINITE = {"allow_nan": False, "allow_infinity": False}
+SHRINK_CALLS = 400  # evaluations a planted-bug search may spend shrinking its find
+
+
+@dataclass(frozen=True)
+class Ray:
+    o: tuple[float, float, float]
+    d: tuple[float, float, float]
+    tmin: float
+    tmax: float
+
+    def __repr__(self) -> str:
+        return f"Ray(o={self.o!r}, d={self.d!r}, tmin={self.tmin!r}, tmax={self.tmax!r})"
+
+
+@dataclass(frozen=True)
+class TriangleCase:
+    v: tuple[tuple[float, float, float], ...]  # the three corners
+    ray: Ray
+
+    def __repr__(self) -> str:
+        return f"TriangleCase(v={self.v!r}, ray={self.ray!r})"
+
+
+@dataclass(frozen=True)
+class SphereCase:
+    c: tuple[float, float, float]
+    r: float
+    ray: Ray
+
+    def __repr__(self) -> str:
+        return f"SphereCase(c={self.c!r}, r={self.r!r}, ray={self.ray!r})"
+
+
+# --------------------------------------------------------------------------- helpers
+
+def _f32(x: float) -> float:
+    return float(np.float32(x))
+
+
+def _norm(v) -> float:
+    return math.hypot(*(_float(x) for x in v))
+
+
+def _sub(a, b):
+    return tuple(x - y for x, y in zip(a, b, strict=True))
+
+
+def _dot(a, b):
+    return sum(x * y for x, y in zip(a, b, strict=True))
+
+
+def _cross(a, b):
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def _frac(v):
+    return tuple(Fraction(x) for x in v)
+
+
+def _float(x: Fraction) -> float:
+    """A rational as the nearest float, ±inf beyond the float range."""
+    try:
+        return float(x)
+    except OverflowError:
+        return math.inf if x > 0 else -math.inf
+
+
+# ------------------------------------------------------------------------ strategies
+# Ray parameters are drawn by plain functions inside the composites (not by strategies
+# built per primitive): hypothesis would otherwise describe every new strategy's lambdas
+# by reading their source, which costs more than the property itself.
+
+def _unit_vector(v) -> tuple[float, float, float]:
+    n = _norm(v)
+    return (1.0, 0.0, 0.0) if n < 1e-3 else tuple(x / n for x in v)
+
+
+unit = st.tuples(*[st.floats(-1, 1, **FINITE)] * 3).map(_unit_vector)
+unit_interval = st.floats(0, 1)
+TANGENT_OFFSET = st.floats(-12, -1)  # log10 of 1 − ρ or ρ − 1 near the silhouette
+CHOICE = {n: st.integers(0, n - 1) for n in range(2, 6)}
+TMIN = st.one_of(st.just(0.0), st.floats(0, 2))
+TMAX = st.one_of(st.just(math.inf), st.floats(0, 3))
+LOG_SCALE = {True: st.floats(-2, 3), False: st.floats(-4, 4)}
+LOG_WIDTH = st.floats(2, 8)
+LOG_DIST = st.floats(-3, 3)
+AIM = st.floats(-0.5, 1.5)
+D_SCALES = (1.0, 1e-3, 1e3)
+LOG_FAR = st.floats(0.01, 6)
+INSIDE = st.floats(0, 0.999)
+RHO = st.floats(0, 2)
+COORD = {True: st.one_of(st.just(0.0), st.floats(-1e3, 1e3, **FINITE)),
+         False: st.one_of(st.just(0.0), st.floats(-1e5, 1e5, **FINITE))}
+
+
+def _pick(draw, options):
+    return options[draw(CHOICE[len(options)])]
+
+
+def _ray_range(draw, t_ref: float) -> tuple[float, float]:
+    """(tmin, tmax): 0 or a fraction of t_ref, ∞ or a multiple of it."""
+    tmin = draw(TMIN) * t_ref
+    tmax = draw(TMAX) * t_ref
+    return tmin, (math.inf if math.isnan(tmax) else tmax)
+
+
+@st.composite
+def triangle_cases(draw, *, mitsuba: bool = False):
+    """A triangle (generic, sliver or degenerate; 1e-4…1e4 in size, up to 1e5 from the
+    origin) and a ray aimed inside it, at an edge or a vertex, around it, or parallel to
+    its plane.  mitsuba: float32 inputs, unit directions, tmin = 0."""
+    scale = 10.0 ** draw(LOG_SCALE[mitsuba])
+    center = tuple(draw(COORD[mitsuba]) for _ in range(3))
+    u0, u1 = draw(unit), draw(unit)
+    shape = _pick(draw, ("generic", "sliver", "degenerate"))
+    if shape == "generic":
+        u2 = draw(unit)
+    else:
+        s = draw(unit_interval)
+        width = 0.0 if shape == "degenerate" else 10.0 ** -draw(LOG_WIDTH)
+        w = draw(unit)
+        u2 = tuple(a + s * (b - a) + width * c for a, b, c in zip(u0, u1, w, strict=True))
+    v = [tuple(c + scale * x for c, x in zip(center, u, strict=True)) for u in (u0, u1, u2)]
+    if mitsuba or shape == "degenerate":
+        v = [tuple(_f32(x) for x in p) for p in v]
+    size = max(_norm(_sub(v[1], v[0])), _norm(_sub(v[2], v[0])), scale * 1e-3)
+    return TriangleCase(tuple(v), _triangle_ray(draw, v, size, mitsuba))
+
+
+def _triangle_ray(draw, v, size: float, mitsuba: bool) -> Ray:
+    kind = _pick(draw, ("aimed", "edge", "vertex", "parallel"))
+    if kind == "aimed":
+        a1, a2 = draw(AIM), draw(AIM)
+    elif kind == "edge":
+        s = draw(unit_interval)
+        a1, a2 = _pick(draw, ((s, 0.0), (0.0, s), (s, 1.0 - s)))
+    else:
+        a1, a2 = _pick(draw, ((0.0, 0.0), (1.0, 0.0), (0.0, 1.0)))
+    q = tuple(p0 + a1 * (p1 - p0) + a2 * (p2 - p0) for p0, p1, p2 in zip(*v, strict=True))
+    dist = size * 10.0 ** draw(LOG_DIST)
+    if kind == "parallel":  # along an edge: exactly in the plane for float32 corners
+        i, j = _pick(draw, ((0, 1), (0, 2), (1, 2)))
+        d = _sub(v[j], v[i])
+        if _norm(d) == 0.0:
+            d = draw(unit)
+        w = _unit_vector(d) if draw(CHOICE[2]) else draw(unit)  # in the plane or not
+    else:
+        w = draw(unit)
+        dscale = 1.0 if mitsuba else _pick(draw, D_SCALES)
+        d = tuple(x * dscale for x in w)
+    o = tuple(a - dist * b for a, b in zip(q, w, strict=True))
+    if mitsuba:
+        o = tuple(_f32(x) for x in o)
+        d = tuple(_f32(x) for x in _unit_vector(d))
+    tmin, tmax = _ray_range(draw, dist / max(_norm(d), 1e-300))
+    return Ray(o, d, 0.0 if mitsuba else tmin, tmax)
+
+
+@st.composite
+def sphere_cases(draw, *, mitsuba: bool = False):
+    """A sphere of radius 1e-4…1e4 (up to 1e5 from the origin) and a ray from inside, from
+    its surface or from afar (up to 10⁶ radii), aimed through it, at its silhouette
+    (tangent or within 10⁻¹²…10⁻¹ of it) or past it.  mitsuba: float32, unit d, tmin 0."""
+    r = 10.0 ** draw(LOG_SCALE[mitsuba])
+    if draw(CHOICE[2]) == 0:
+        c = tuple(draw(COORD[mitsuba]) for _ in range(3))
+    else:  # far from the origin
+        c = tuple(x * (1e3 if mitsuba else 1e5) for x in draw(unit))
+    if mitsuba:
+        r, c = _f32(r), tuple(_f32(x) for x in c)
+    return SphereCase(c, r, _sphere_ray(draw, c, r, mitsuba))
+
+
+def _sphere_ray(draw, c, r: float, mitsuba: bool) -> Ray:
+    w = draw(unit)
+    where = _pick(draw, ("outside", "inside", "surface"))
+    if where == "outside":
+        dist = r * 10.0 ** draw(LOG_FAR)
+    elif where == "inside":
+        dist = r * draw(INSIDE)
+    else:
+        dist = r
+    o = tuple(a + dist * b for a, b in zip(c, w, strict=True))
+    # aim at c + r·ρ·v, v ⊥ w: ρ < 1 through the sphere, 1 tangent, > 1 past it
+    v = _cross(w, draw(unit))
+    if _norm(v) < 1e-6:
+        v = _cross(w, (1.0, 0.0, 0.0) if abs(w[0]) < 0.9 else (0.0, 1.0, 0.0))
+    v = _unit_vector(v)
+    how = _pick(draw, ("any", "tangent", "just outside", "just inside"))
+    if how == "any":
+        rho = draw(RHO)
+    elif how == "tangent":
+        rho = 1.0
+    else:
+        rho = 1.0 + (1 if how == "just outside" else -1) * 10.0 ** draw(TANGENT_OFFSET)
+    aim = tuple(a + r * rho * b for a, b in zip(c, v, strict=True))
+    d = _sub(aim, o)
+    if _norm(d) == 0.0:
+        d = draw(unit)
+    dscale = 1.0 if mitsuba else _pick(draw, D_SCALES)
+    d = tuple(x * dscale for x in _unit_vector(d))
+    if mitsuba:
+        o = tuple(_f32(x) for x in o)
+        d = tuple(_f32(x) for x in d)
+    tmin, tmax = _ray_range(draw, max(dist, r) / max(_norm(d), 1e-300))
+    return Ray(o, d, 0.0 if mitsuba else tmin, tmax)
+
+
+# --------------------------------------------------------------- exact references
+
+@dataclass(frozen=True)
+class ExactTriangle:
+    """The exact line–plane crossing: t, and the signed distances of the crossing point to
+    the three edge lines (positive inside).  det = e1·(d × e2); parallel when it is 0."""
+
+    det: Fraction
+    t: float
+    edge_dist: tuple[float, float, float]
+    kappa: float  # |e1||e2||d| / |det|
+    size: float  # L = |o − v0| + |e1| + |e2|
+    shape: float  # |e1||e2| / |e1 × e2|
+
+    @property
+    def parallel(self) -> bool:
+        return self.det == 0
+
+
+def exact_triangle(v, ray: Ray) -> ExactTriangle:
+    v0, v1, v2 = (_frac(p) for p in v)
+    o, d = _frac(ray.o), _frac(ray.d)
+    e1, e2, tv = _sub(v1, v0), _sub(v2, v0), _sub(o, v0)
+    n = _cross(e1, e2)
+    det = _dot(e1, _cross(d, e2))
+    ne1, ne2, nd, nn = _norm(e1), _norm(e2), _norm(d), _norm(n)
+    size = _norm(tv) + ne1 + ne2
+    shape = ne1 * ne2 / nn if nn > 0 else math.inf
+    if det == 0:
+        return ExactTriangle(det, math.nan, (math.nan,) * 3, math.inf, size, shape)
+    q = _cross(tv, e1)
+    b1 = _dot(tv, _cross(d, e2)) / det
+    b2 = _dot(d, q) / det
+    t = _dot(e2, q) / det
+    b0 = 1 - b1 - b2
+    heights = (nn / _norm(_sub(v2, v1)), nn / ne2, nn / ne1)
+    dist = tuple(_float(b) * h for b, h in zip((b0, b1, b2), heights, strict=True))
+    kappa = _float(Fraction(ne1 * ne2 * nd) / abs(det))
+    return ExactTriangle(det, _float(t), dist, kappa, size, shape)
+
+
+def plane_distance(v, ray: Ray, t: float) -> float:
+    """Exact distance of o + t·d (t as the float the kernel returned) from the plane."""
+    v0, v1, v2 = (_frac(p) for p in v)
+    n = _cross(_sub(v1, v0), _sub(v2, v0))
+    p = tuple(a + Fraction(t) * b for a, b in zip(_frac(ray.o), _frac(ray.d), strict=True))
+    return abs(_float(_dot(_sub(p, v0), n) / _dot(n, n))) * _norm(n)
+
+
+@dataclass(frozen=True)
+class ExactSphere:
+    """The exact roots t0 ≤ t1 (empty when the line misses) and r² − h², h the distance
+    from the centre to the line (> 0: the line passes through the sphere)."""
+
+    roots: tuple[float, ...]
+    r2_minus_h2: float
+    scale: float  # Λ = |o| + |c| + r
+
+
+def exact_sphere(c, r: float, ray: Ray) -> ExactSphere:
+    f = _sub(_frac(ray.o), _frac(c))
+    d = _frac(ray.d)
+    a = _dot(d, d)
+    bh = -_dot(f, d)
+    disc = bh * bh - a * (_dot(f, f) - Fraction(r) ** 2)
+    scale = _norm(ray.o) + _norm(c) + r
+    if disc < 0:
+        return ExactSphere((), _float(disc / a), scale)
+    with localcontext() as ctx:
+        ctx.prec = 60
+        s = (Decimal(disc.numerator) / Decimal(disc.denominator)).sqrt()
+        bd = Decimal(bh.numerator) / Decimal(bh.denominator)
+        ad = Decimal(a.numerator) / Decimal(a.denominator)
+        roots = (float((bd - s) / ad), float((bd + s) / ad))
+    return ExactSphere(roots, _float(disc / a), scale)
+
+
+def sphere_residual(c, r: float, ray: Ray, t: float) -> float:
+    """Exact |o + t·d − c| − r for the float t the kernel returned."""
+    p = tuple(a + Fraction(t) * b for a, b in zip(_frac(ray.o), _frac(ray.d), strict=True))
+    q = _sub(p, _frac(c))
+    return _float(_dot(q, q) - Fraction(r) ** 2) / (_norm(q) + r)
+
+
+def expected_root(roots, tmin: float, tmax: float, tol_t: float):
+    """The first root in [tmin, tmax]; "ambiguous" when a root is within tol_t of an end."""
+    for t in roots:
+        if abs(t - tmin) <= tol_t or abs(t - tmax) <= tol_t:
+            return "ambiguous"
+    inside = [t for t in roots if tmin <= t <= tmax]
+    return inside[0] if inside else None
+
+
+# ------------------------------------------------------------------------- checks
+
+def _call_triangle(kernel, v, ray: Ray, tmin: float | None = None):
+    rows = triangle_rows(np.asarray(v, np.float64)[None])
+    hit, t, b1, b2 = kernel(rows, 0, *ray.o, *ray.d, ray.tmin if tmin is None else tmin,
+                            ray.tmax)
+    return bool(hit), float(t), float(b1), float(b2)
+
+
+def check_triangle(kernel, case: TriangleCase) -> None:
+    """Against the exact reference: a hit has a finite t in [tmin, tmax], lies on the plane
+    and inside the triangle within the error band; outside the band hit/miss and t agree.
+    Rays parallel to the plane (det = 0 exactly) must only never give a non-finite t."""
+    ray = case.ray
+    hit, t, b1, b2 = _call_triangle(kernel, case.v, ray)
+    ex = exact_triangle(case.v, ray)
+    tol_d = C_EXACT * EPS64 * ex.kappa * ex.size
+    tol_t = tol_d / _norm(ray.d)
+    what = (f"{case!r}: kernel (hit, t, b1, b2) = {(hit, t, b1, b2)!r}; exact t = {ex.t!r}, "
+            f"edge distances {ex.edge_dist!r}, band {tol_d:.3g}")
+    if hit:
+        assert math.isfinite(t) and ray.tmin <= t <= ray.tmax, f"t out of range: {what}"
+    if ex.parallel:
+        return
+    if hit:
+        pd = plane_distance(case.v, ray, t)
+        assert pd <= C_EXACT * EPS64 * ex.size * ex.shape, f"hit {pd:.3g} off the plane: {what}"
+        assert min(ex.edge_dist) >= -tol_d, f"hit outside the triangle: {what}"
+    inside = min(ex.edge_dist) > tol_d
+    outside = min(ex.edge_dist) < -tol_d
+    in_range = ray.tmin + tol_t < ex.t < ray.tmax - tol_t
+    out_of_range = ex.t < ray.tmin - tol_t or ex.t > ray.tmax + tol_t
+    if inside and in_range:
+        assert hit, f"missed a hit: {what}"
+        assert abs(t - ex.t) <= tol_t, f"t off by {abs(t - ex.t):.3g} > {tol_t:.3g}: {what}"
+    if outside or out_of_range:
+        assert not hit, f"reported a hit that is not there: {what}"
+
+
+def _call_sphere(kernel, c, r, ray: Ray, tmin: float | None = None):
+    rows = sphere_rows(np.asarray(c, np.float64)[None], np.asarray([r], np.float64))
+    hit, t = kernel(rows, 0, *ray.o, *ray.d, ray.tmin if tmin is None else tmin, ray.tmax)
+    return bool(hit), float(t)
+
+
+def check_sphere(kernel, case: SphereCase) -> None:
+    """Against the exact reference: a hit has a finite t in [tmin, tmax] and lies on the
+    sphere within C·ε·(Λ + |t·d|); outside the tangency band C·ε·Λ·r (and away from the
+    ends of [tmin, tmax]) hit/miss agree and t agrees within its error bound."""
+    ray, r = case.ray, case.r
+    hit, t = _call_sphere(kernel, case.c, r, ray)
+    ex = exact_sphere(case.c, r, ray)
+    band = C_EXACT * EPS64 * ex.scale * r
+    nd = _norm(ray.d)
+    tol_t = C_EXACT * EPS64 * ex.scale * (1 + r / math.sqrt(max(abs(ex.r2_minus_h2), band))) / nd
+    what = (f"{case!r}: kernel (hit, t) = {(hit, t)!r}; exact roots {ex.roots!r}, "
+            f"r²−h² = {ex.r2_minus_h2!r}, band {band:.3g}")
+    if hit:
+        assert math.isfinite(t) and ray.tmin <= t <= ray.tmax, f"t out of range: {what}"
+        res = sphere_residual(case.c, r, ray, t)
+        tol_res = C_EXACT * EPS64 * (ex.scale + abs(t) * nd)
+        assert abs(res) <= tol_res, f"hit {res:.3g} off the surface: {what}"
+    if abs(ex.r2_minus_h2) <= band:
+        return
+    want = expected_root(ex.roots, ray.tmin, ray.tmax, tol_t)
+    if want is None:
+        assert not hit, f"reported a hit that is not there: {what}"
+    elif want != "ambiguous":
+        assert hit, f"missed a hit: {what}"
+        assert abs(t - want) <= tol_t, f"t off by {abs(t - want):.3g} > {tol_t:.3g}: {what}"
+
+
+# --------------------------------------------------------------------- Mitsuba side
+
+def _mitsuba():
+    from harness.mitsuba import import_mitsuba
+
+    return import_mitsuba()
+
+
+def _drjit():
+    _mitsuba()
+    import drjit
+
+    return drjit
+
+
+def mitsuba_intersect(shape, ray: Ray) -> tuple[bool, float]:
+    """Mitsuba's scene.ray_intersect of the ray (maxt = tmax) with one shape: (valid, t)."""
+    mi, dr = _mitsuba(), _drjit()
+    scene = mi.load_dict({"type": "scene", "shape": shape})
+    o, d = (float(x) for x in np.float32(ray.o)), (float(x) for x in np.float32(ray.d))
+    mray = mi.Ray3f(mi.Ray3f(mi.Point3f(*o), mi.Vector3f(*d)), float(np.float32(ray.tmax)))
+    si = scene.ray_intersect(mray)
+    valid, t = si.is_valid(), si.t
+    dr.eval(valid, t)  # one kernel launch for both
+    return bool(np.asarray(valid).reshape(-1)[0]), float(np.asarray(t).reshape(-1)[0])
+
+
+def mitsuba_triangle(v):
+    """A one-triangle mi.Mesh with the corners v (float32)."""
+    mi = _mitsuba()
+    mesh = mi.Mesh("triangle", 3, 1)
+    params = mi.traverse(mesh)
+    params["vertex_positions"] = mi.Float(np.asarray(v, np.float32).ravel())
+    params["faces"] = mi.UInt32([0, 1, 2])
+    params.update()
+    return mesh
+
+
+def check_triangle_mitsuba(kernel, case: TriangleCase) -> None:
+    """Hit/miss and t agree with Mitsuba's ray_intersect except within C_MITSUBA float32
+    ulps (scaled by κ·L) of an edge, of t = 0 or of tmax; parallel rays are not compared."""
+    ray = case.ray
+    ex = exact_triangle(case.v, ray)
+    if ex.parallel:
+        return
+    mv, mt = mitsuba_intersect(mitsuba_triangle(case.v), ray)
+    hit, t, _, _ = _call_triangle(kernel, case.v, ray)
+    band = C_MITSUBA * EPS32 * ex.kappa * ex.size
+    tol_t = band / _norm(ray.d)
+    what = (f"{case!r}: kernel (hit, t) = {(hit, t)!r}, Mitsuba {(mv, mt)!r}; exact t = "
+            f"{ex.t!r}, edge distances {ex.edge_dist!r}, band {band:.3g}")
+    if (min(abs(x) for x in ex.edge_dist) <= band or abs(ex.t) <= tol_t
+            or abs(ex.t - ray.tmax) <= tol_t):
+        return
+    assert hit == mv, f"hit/miss disagree with Mitsuba: {what}"
+    if hit:
+        assert abs(t - mt) <= tol_t, f"t differs from Mitsuba's by {abs(t - mt):.3g}: {what}"
+
+
+def check_sphere_mitsuba(kernel, case: SphereCase) -> None:
+    """Hit/miss and t agree with Mitsuba's sphere shape except where float32 cannot decide.
+    Mitsuba solves b² − 4ac for f = o − c in float32 and its t carries the rounding of
+    world coordinates (measured: an error of about one float32 ulp of |c|), so r² − h² is
+    known to about 2⁻²⁴·(|f|² + r² + Λ·(|f| + r)) and t to 2⁻²⁴·Λ plus the square-root
+    amplification near tangency; within C_MITSUBA times that band, or with a root that
+    close to 0 or tmax, the two are not compared."""
+    ray, r = case.ray, case.r
+    mv, mt = mitsuba_intersect({"type": "sphere", "center": list(case.c), "radius": r}, ray)
+    hit, t = _call_sphere(kernel, case.c, r, ray)
+    ex = exact_sphere(case.c, r, ray)
+    f = _norm(_sub(ray.o, case.c))
+    spread = f * f + r * r + ex.scale * (f + r)
+    band = C_MITSUBA * EPS32 * spread
+    tol_t = C_MITSUBA * EPS32 * (ex.scale + spread / math.sqrt(
+        max(abs(ex.r2_minus_h2), band))) / _norm(ray.d)
+    what = (f"{case!r}: kernel (hit, t) = {(hit, t)!r}, Mitsuba {(mv, mt)!r}; exact roots "
+            f"{ex.roots!r}, r²−h² = {ex.r2_minus_h2!r}, band {band:.3g}")
+    if abs(ex.r2_minus_h2) <= band or expected_root(ex.roots, 0.0, ray.tmax,
+                                                    tol_t) == "ambiguous":
+        return
+    assert hit == mv, f"hit/miss disagree with Mitsuba: {what}"
+    if hit:
+        assert abs(t - mt) <= tol_t, f"t differs from Mitsuba's by {abs(t - mt):.3g}: {what}"
+
+
+# -------------------------------------------------------------------------- the BVH
+
+@dataclass(frozen=True)
+class Soup:
+    tris: np.ndarray  # (T,3,3)
+    centers: np.ndarray  # (S,3)
+    radii: np.ndarray  # (S,)
+    origins: np.ndarray  # (N,3)
+    dirs: np.ndarray  # (N,3)
+    leaf: int
+    tmax: float
+
+    def __repr__(self) -> str:
+        return (f"Soup(tris={self.tris.tolist()!r}, centers={self.centers.tolist()!r}, "
+                f"radii={self.radii.tolist()!r}, origins={self.origins.tolist()!r}, "
+                f"dirs={self.dirs.tolist()!r}, leaf={self.leaf}, tmax={self.tmax!r})")
+
+
+KINDS = ("random", "duplicate", "zero_area", "thin", "axis")
+
+
+@st.composite
+def soups(draw):
+    """Triangle soups with duplicates, zero-area triangles, long thin ones and flat
+    axis-aligned ones, or (mode "same_centroid") every box centred on the origin; up to 3
+    spheres; rays aimed at points on the primitives from random origins.  Corners are
+    multiples of 1/4 so that many hits tie exactly."""
+    n = draw(st.integers(1, 40))
+    grid = draw(hnp.arrays(np.int8, (n, 4, 3), elements=st.integers(-8, 8))) / 4.0
+    kinds = draw(hnp.arrays(np.int8, n, elements=st.integers(0, len(KINDS) - 1)))
+    picks = draw(hnp.arrays(np.int8, n, elements=st.integers(0, 127)))
+    tv = grid[:, :3].copy()
+    if draw(CHOICE[2]):  # same_centroid: corners a, −a, b with |b| ≤ |a|
+        a = grid[:, 0]
+        tv = np.stack([a, -a, np.clip(grid[:, 1], -np.abs(a), np.abs(a))], axis=1)
+    else:
+        for i, kind in enumerate(KINDS[k] for k in kinds):
+            p, q, extra = grid[i, 0], grid[i, 1], grid[i, 3]
+            if kind == "duplicate" and i > 0:
+                tv[i] = tv[picks[i] % i]
+            elif kind == "zero_area":
+                tv[i, 2] = (p, q, 0.5 * (p + q))[picks[i] % 3]
+            elif kind == "thin":
+                tv[i] = np.array([p, q, p + 1e-3 * extra]) * 50
+            elif kind == "axis":  # flat in one axis, like a Cornell box wall
+                tv[i, :, picks[i] % 3] = extra[0]
+    n_sph = min(draw(st.integers(0, 3)), n)
+    centers = grid[:n_sph, 3] * 2
+    radii = np.array([0.25, 0.5, 1.0])[picks[:n_sph] % 3]
+    m = draw(st.integers(1, 12))
+    prim = draw(hnp.arrays(np.int16, m, elements=st.integers(0, n + n_sph - 1)))
+    weights = np.array([(1, 0, 0), (0.2, 0.3, 0.5), (0.5, 0.5, 0)])
+    w = weights[draw(hnp.arrays(np.int8, m, elements=st.integers(0, 2)))]
+    u = draw(hnp.arrays(np.float64, (m, 3), elements=st.floats(-1, 1)))
+    u = u / np.maximum(np.linalg.norm(u, axis=1, keepdims=True), 1e-3)
+    dist = draw(hnp.arrays(np.float64, (m, 1), elements=st.floats(0.5, 20)))
+    target = np.einsum("mk,mkj->mj", w, tv[np.minimum(prim, n - 1)])
+    is_sph = prim >= n
+    if is_sph.any():
+        k = prim[is_sph] - n
+        target[is_sph] = centers[k] + 0.9 * radii[k, None] * u[is_sph]
+    origins = target + (u + np.array([0.0, 0.0, 1e-3])) * dist
+    d = target - origins
+    dirs = d / np.linalg.norm(d, axis=1, keepdims=True)
+    tmax = (math.inf, 5.0)[draw(CHOICE[2])]
+    return Soup(tv, centers, radii, origins, dirs, draw(st.integers(1, 8)), tmax)
+
+
+def soup_scene(soup: Soup):
+    camera = CameraSpec(np.array([0.0, 0.0, -1.0]), 50.0, 40.0, 1e-3, 1e3)
+    return make_scene(tri_vertices=soup.tris, sphere_center=soup.centers,
+                      sphere_radius=soup.radii, materials=empty_materials(),
+                      lights=make_lights([]), camera=camera)
+
+
+@njit(cache=True)
+def brute_force(tri, sph, origins, dirs, tmin, tmax):
+    """Closest hit by testing every primitive in id order: (t, prim); ties keep the
+    smaller id, as the BVH promises."""
+    n = origins.shape[0]
+    t_out = np.full(n, np.inf)
+    p_out = np.full(n, -1, np.int32)
+    n_tri = tri.shape[0]
+    for i in range(n):
+        o, d = origins[i], dirs[i]
+        best, prim = tmax, -1
+        for k in range(n_tri):
+            h, t, _, _ = ray_triangle(tri, k, o[0], o[1], o[2], d[0], d[1], d[2], tmin, best)
+            if h and (prim < 0 or t < best):
+                best, prim = t, k
+        for k in range(sph.shape[0]):
+            h, t = ray_sphere(sph, k, o[0], o[1], o[2], d[0], d[1], d[2], tmin, best)
+            if h and (prim < 0 or t < best):
+                best, prim = t, n_tri + k
+        if prim >= 0:
+            t_out[i], p_out[i] = best, prim
+    return t_out, p_out
+
+
+@njit(cache=True)
+def _closest_rays(acc, origins, dirs, tmin, tmax):
+    """closest_hit and any_hit for each ray, serially (tiny batches: no thread start-up)."""
+    n = origins.shape[0]
+    t_out = np.empty(n)
+    p_out = np.empty(n, np.int32)
+    any_out = np.empty(n, np.bool_)
+    for i in range(n):
+        o, d = origins[i], dirs[i]
+        t, p, _, _ = closest_hit(acc, o[0], o[1], o[2], d[0], d[1], d[2], tmin, tmax)
+        t_out[i], p_out[i] = t, p
+        any_out[i] = any_hit(acc, o[0], o[1], o[2], d[0], d[1], d[2], tmin, tmax)
+    return t_out, p_out, any_out
+
+
+def bvh_closest(soup: Soup, method: str):
+    """(t, prim, any_hit) of the renderer's BVH for the soup's rays."""
+    acc = build_accel(soup_scene(soup), method, soup.leaf)
+    return _closest_rays(acc, soup.origins, soup.dirs, 0.0, soup.tmax)
+
+
+def check_bvh(closest, soup: Soup) -> None:
+    """The BVH's closest hit is brute force's, bit for bit, for both split rules, and its
+    any-hit (shadow) answer is whether brute force hits anything."""
+    want_t, want_p = brute_force(triangle_rows(soup.tris),
+                                 sphere_rows(soup.centers, soup.radii), soup.origins,
+                                 soup.dirs, 0.0, soup.tmax)
+    for method in ("sah", "homework"):
+        t, p, hit = closest(soup, method)
+        same_t = (t == want_t) | (np.isinf(t) & np.isinf(want_t))
+        bad = np.flatnonzero((p != want_p) | ~same_t | (hit != (want_p >= 0)))
+        if bad.size:
+            i = int(bad[0])
+            raise AssertionError(
+                f"{method} BVH: ray o={soup.origins[i].tolist()!r} d={soup.dirs[i].tolist()!r} "
+                f"hits prim {int(p[i])} at t={float(t[i])!r} (any_hit {bool(hit[i])}), brute "
+                f"force prim "
+                f"{int(want_p[i])} at t={float(want_t[i])!r}; {soup!r}")
+
+
+# ------------------------------------------------------------------ the properties
+
+@given(triangle_cases())
+@settings(max_examples=examples(4))
+def test_triangle_against_exact(case):
+    note(repr(case))
+    check_triangle(ray_triangle, case)
+
+
+@given(sphere_cases())
+@settings(max_examples=examples(4))
+def test_sphere_against_exact(case):
+    note(repr(case))
+    check_sphere(ray_sphere, case)
+
+
+@pytest.mark.filterwarnings("ignore::DeprecationWarning")
+@given(triangle_cases(mitsuba=True))
+@settings(max_examples=examples(1))
+def test_triangle_against_mitsuba(case):
+    note(repr(case))
+    check_triangle_mitsuba(ray_triangle, case)
+
+
+@given(sphere_cases(mitsuba=True))
+@settings(max_examples=examples(1))
+def test_sphere_against_mitsuba(case):
+    note(repr(case))
+    check_sphere_mitsuba(ray_sphere, case)
+
+
+@given(soups())
+@settings(max_examples=examples(2))
+def test_bvh_equals_brute_force(soup):
+    note(repr(soup))
+    check_bvh(bvh_closest, soup)
+
+
+# ------------------------------------------------------------- planted bugs caught
+
+@njit(cache=True)
+def mt_sign_error(data, k, ox, oy, oz, dx, dy, dz, tmin, tmax):
+    """Möller–Trumbore with one sign flipped in p = d × e2 (its y component)."""
+    e1x, e1y, e1z = data[k, 3], data[k, 4], data[k, 5]
+    e2x, e2y, e2z = data[k, 6], data[k, 7], data[k, 8]
+    px = dy * e2z - dz * e2y
+    py = dx * e2z - dz * e2x  # planted: should be dz·e2x − dx·e2z
+    pz = dx * e2y - dy * e2x
+    det = e1x * px + e1y * py + e1z * pz
+    if det == 0.0:
+        return False, math.inf, 0.0, 0.0
+    inv = 1.0 / det
+    tx, ty, tz = ox - data[k, 0], oy - data[k, 1], oz - data[k, 2]
+    b1 = (tx * px + ty * py + tz * pz) * inv
+    if b1 < 0.0 or b1 > 1.0:
+        return False, math.inf, 0.0, 0.0
+    qx = ty * e1z - tz * e1y
+    qy = tz * e1x - tx * e1z
+    qz = tx * e1y - ty * e1x
+    b2 = (dx * qx + dy * qy + dz * qz) * inv
+    if b2 < 0.0 or b1 + b2 > 1.0:
+        return False, math.inf, 0.0, 0.0
+    t = (e2x * qx + e2y * qy + e2z * qz) * inv
+    if t < tmin or t > tmax or t != t:
+        return False, math.inf, 0.0, 0.0
+    return True, t, b1, b2
+
+
+@njit(cache=True)
+def sphere_naive(data, k, ox, oy, oz, dx, dy, dz, tmin, tmax):
+    """The textbook quadratic: b² − 4ac and (−b ∓ √disc)/2a, in float64."""
+    fx, fy, fz = ox - data[k, 0], oy - data[k, 1], oz - data[k, 2]
+    r = data[k, 3]
+    a = dx * dx + dy * dy + dz * dz
+    b = 2.0 * (fx * dx + fy * dy + fz * dz)
+    c = fx * fx + fy * fy + fz * fz - r * r
+    disc = b * b - 4.0 * a * c
+    if disc < 0.0 or a == 0.0:
+        return False, math.inf
+    s = math.sqrt(disc)
+    t0, t1 = (-b - s) / (2.0 * a), (-b + s) / (2.0 * a)
+    if tmin <= t0 <= tmax:
+        return True, t0
+    if tmin <= t1 <= tmax:
+        return True, t1
+    return False, math.inf
+
+
+@njit(cache=True)
+def sphere_naive_f32(data, k, ox, oy, oz, dx, dy, dz, tmin, tmax):
+    """The textbook quadratic in float32 on world coordinates, c = |o|² − 2o·c + |c|² − r²:
+    it loses what Mitsuba (which subtracts the centre first) keeps."""
+    f32 = np.float32
+    cx, cy, cz, r = f32(data[k, 0]), f32(data[k, 1]), f32(data[k, 2]), f32(data[k, 3])
+    px, py, pz, ux, uy, uz = f32(ox), f32(oy), f32(oz), f32(dx), f32(dy), f32(dz)
+    a = ux * ux + uy * uy + uz * uz
+    b = f32(2.0) * (px * ux + py * uy + pz * uz - (cx * ux + cy * uy + cz * uz))
+    c = (px * px + py * py + pz * pz) - f32(2.0) * (px * cx + py * cy + pz * cz) \
+        + (cx * cx + cy * cy + cz * cz) - r * r
+    disc = b * b - f32(4.0) * a * c
+    if disc < f32(0.0) or a == f32(0.0):
+        return False, math.inf
+    s = math.sqrt(disc)
+    t0, t1 = float((-b - s) / (f32(2.0) * a)), float((-b + s) / (f32(2.0) * a))
+    if tmin <= t0 <= tmax:
+        return True, t0
+    if tmin <= t1 <= tmax:
+        return True, t1
+    return False, math.inf
+
+
+@njit(cache=True)
+def _first_hit_rays(acc, origins, dirs, tmin, tmax):
+    n = origins.shape[0]
+    t_out = np.empty(n)
+    p_out = np.empty(n, np.int32)
+    for i in range(n):
+        t, p, _, _ = _traverse(acc, origins[i, 0], origins[i, 1], origins[i, 2],
+                               dirs[i, 0], dirs[i, 1], dirs[i, 2], tmin, tmax, True, None)
+        t_out[i], p_out[i] = t, p
+    return t_out, p_out, p_out >= 0
+
+
+def bvh_first_hit(soup: Soup, method: str):
+    """A BVH that returns the first hit it finds (the shadow-ray early exit) as closest."""
+    acc = build_accel(soup_scene(soup), method, soup.leaf)
+    return _first_hit_rays(acc, soup.origins, soup.dirs, 0.0, soup.tmax)
+
+
+def _fails(check, kernel, case) -> bool:
+    try:
+        check(kernel, case)
+    except AssertionError:
+        return True
+    return False
+
+
+def _minimal_failure(strategy, check, planted, budget: int):
+    """hypothesis.find's shrunk case on which `planted` fails its property, searching at
+    most `budget` examples and then shrinking with at most SHRINK_CALLS more evaluations
+    (past that the condition answers False, so shrinking stops where it got).  The case
+    must pass with the real kernel, so the failure is the planted bug's."""
+    calls = [0, 0]  # evaluations, evaluations when the first failure was found
+
+    def fails(case) -> bool:
+        calls[0] += 1
+        if calls[1] and calls[0] - calls[1] > SHRINK_CALLS:
+            return False
+        failed = _fails(check, planted, case)
+        if failed and not calls[1]:
+            calls[1] = calls[0]
+        return failed
+
+    found = find(strategy, fails, settings=settings(max_examples=budget, database=None,
+                                                    derandomize=True, deadline=None))
+    try:
+        check(planted, found)
+    except AssertionError as err:
+        print(f"\nplanted bug found after {calls[1]} examples, shrunk in "
+              f"{calls[0] - calls[1]} evaluations; minimal example: {err}")
+    return found
+
+
+@pytest.mark.parametrize("check", [check_triangle, check_triangle_mitsuba],
+                         ids=["exact", "mitsuba"])
+def test_planted_mt_sign_error_is_caught(check):
+    mitsuba = check is check_triangle_mitsuba
+    case = _minimal_failure(triangle_cases(mitsuba=mitsuba), check, mt_sign_error,
+                            examples(2))
+    check(ray_triangle, case)
+
+
+@pytest.mark.parametrize(("check", "planted"), [(check_sphere, sphere_naive),
+                                                (check_sphere_mitsuba, sphere_naive_f32)],
+                         ids=["exact", "mitsuba"])
+def test_planted_naive_sphere_is_caught(check, planted):
+    """float64 b² − 4ac against the exact reference; float32 b² − 4ac on world coordinates
+    against Mitsuba (float64 rounding is far below what a float32 comparison can see)."""
+    mitsuba = check is check_sphere_mitsuba
+    case = _minimal_failure(sphere_cases(mitsuba=mitsuba), check, planted, examples(10))
+    check(ray_sphere, case)
+
+
+def test_planted_first_hit_bvh_is_caught():
+    soup = _minimal_failure(soups(), check_bvh, bvh_first_hit, examples(4))
+    assert len(soup.origins) == 1, f"not shrunk to one ray: {soup!r}"
+    check_bvh(bvh_closest, soup)
+
