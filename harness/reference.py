@@ -188,6 +188,13 @@ def _component(export: Export, seed: int, key: str, config: Config, cache_dir: P
     return RenderResult.from_moments(m1, m2, int(meta["spp"]), stats), hit
 
 
+def render_component(export: Export, seed: int, key: str, config: Config,
+                     cache_dir: str | Path) -> bool:
+    """Make sure one component (from `component_exports`) is in the cache: the task unit
+    of harness.executor, needing no live mi.Scene to be sent.  True when it rendered."""
+    return not _component(export, seed, key, config, Path(cache_dir), False, None)[1]
+
+
 def reference(scene: Scene, camera: Camera, config: Config, *,
               cache_dir: str | Path = ".cache/reference", refresh: bool = False,
               progress: Progress | None = None) -> RenderResult:
