@@ -58,7 +58,7 @@ import json
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, fields, is_dataclass
+from dataclasses import dataclass, fields, is_dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -67,7 +67,7 @@ from harness.compare import LUMINANCE_WEIGHTS
 from harness.stats import VarianceTerm
 from renderer.config import Config
 from renderer.fsutil import atomic_path
-from renderer.imageio import THRESHOLDS, encode_cs184
+from renderer.imageio import THRESHOLDS
 from renderer.scene import Scene
 
 CALIBRATION_FORMAT = 1
@@ -204,19 +204,32 @@ def _our_renderer(scene: Scene, accel) -> RenderFn:
 class NullModel:
     """Per pixel, channels (R, G, B, Y) on the last axis, in radiance: expected, the null
     E[g]; sensitivity m, dE[g]/dλ under a global radiance scale λ; uncensored, what m would
-    be if nothing clipped; terms, the variance terms of g − expected; third, the third
-    cumulant of a submission's g (its k-statistic over the replicates: path-tracing noise is
-    right-skewed, see harness.grade); clip_prob (H,W,3), how often a correct render clips
-    there; centre, the reference radiance."""
+    be if nothing clipped; slope s (H,W,3) of E[g] in the centre radiance; terms, the
+    variance terms of g − expected (submission, calibration, centre, quantization floor);
+    third, the third cumulant of a submission's g (its k-statistic over the replicates:
+    path-tracing noise is right-skewed, see harness.grade); clip_prob (H,W,3), how often a
+    correct render clips there; centre (H,W,3), the reference radiance."""
 
     encoding: str
     expected: np.ndarray
     sensitivity: np.ndarray
     uncensored: np.ndarray
+    slope: np.ndarray
     terms: list[VarianceTerm]
     third: np.ndarray
     clip_prob: np.ndarray
     centre: np.ndarray
+
+    def recentred(self, centre: np.ndarray, centre_var: np.ndarray,
+                  centre_dof: np.ndarray | float) -> NullModel:
+        """The same noise around another expected image (a candidate mistake, or ground
+        truth times a scale), moved to first order: E[g] + s·(centre' − centre), with the
+        new centre's own variance in place of the reference's."""
+        shift = with_luminance(self.slope * (np.asarray(centre, np.float64) - self.centre))
+        terms = list(self.terms)
+        terms[2] = _centre_term(self.slope, centre_var, centre_dof)
+        return replace(self, expected=self.expected + shift, terms=terms,
+                       centre=np.asarray(centre, np.float64))
 
 
 def with_luminance(x: np.ndarray) -> np.ndarray:
@@ -228,6 +241,14 @@ def with_luminance(x: np.ndarray) -> np.ndarray:
 def code_values(codes: np.ndarray) -> np.ndarray:
     """uint8 codes → the radiance each stands for (CODE_VALUE), float64."""
     return CODE_VALUE[np.asarray(codes, dtype=np.uint8)]
+
+
+def encode_fast(radiance: np.ndarray) -> np.ndarray:
+    """encode_cs184 by lookup: code c is exactly [THRESHOLDS[c], THRESHOLDS[c+1]), so the
+    code is the number of thresholds ≤ L (NaN and negatives: 0).  Ten times faster than the
+    power function on K replicates of a 480×360 image; equal to it (tests/test_grade.py)."""
+    x = np.nan_to_num(np.asarray(radiance, dtype=np.float64), nan=0.0)
+    return np.searchsorted(THRESHOLDS[1:256], x, side="right").astype(np.uint8)
 
 
 def _pooled_slope(m: np.ndarray, mean: np.ndarray, block: int) -> np.ndarray:
@@ -243,6 +264,15 @@ def _pooled_slope(m: np.ndarray, mean: np.ndarray, block: int) -> np.ndarray:
     return np.divide(num, den, out=np.zeros_like(num), where=den > 0)
 
 
+def _centre_term(slope: np.ndarray, centre_var: np.ndarray, centre_dof) -> VarianceTerm:
+    """The centre's noise through the slope; for Y the Cauchy–Schwarz bound (the channels
+    of one render are correlated, their covariance unknown), which errs on the safe side."""
+    sd = slope * np.sqrt(np.maximum(np.asarray(centre_var, np.float64), 0.0))
+    var = np.concatenate([sd**2, ((sd @ LUMINANCE_WEIGHTS) ** 2)[..., None]], axis=-1)
+    dof = np.broadcast_to(np.asarray(centre_dof, dtype=np.float64), slope.shape[:2])
+    return VarianceTerm(var, np.repeat(dof[..., None], 4, axis=-1))
+
+
 def null_model(replicates: np.ndarray, centre: np.ndarray, centre_var: np.ndarray,
                centre_dof: np.ndarray | float, encoding: str, block: int = 8) -> NullModel:
     """The null model of a submission encoded as `encoding` ("png": CS184 8-bit PNG, "exr":
@@ -251,40 +281,46 @@ def null_model(replicates: np.ndarray, centre: np.ndarray, centre_var: np.ndarra
     side of the pixel blocks over which the slope s is pooled."""
     if encoding not in ENCODINGS:
         raise ValueError(f"unknown encoding {encoding!r}; use one of {ENCODINGS}")
-    x = np.asarray(replicates, dtype=np.float64)
-    k = x.shape[0]
+    reps = np.asarray(replicates)
+    k = reps.shape[0]
+    if k < 3:
+        raise ValueError(f"a null model needs K >= 3 replicates, got {k}")
     centre = np.asarray(centre, dtype=np.float64)
-    mean = x.mean(axis=0)
-    if encoding == "png":
-        codes = encode_cs184(x)
-        g = code_values(codes)
-        unclipped = codes < 255
-        quant = CODE_WIDTH2[codes].mean(axis=0) / 12.0
-        del codes
-    else:
-        g = x.astype(np.float32).astype(np.float64)
-        unclipped = np.ones(x.shape, dtype=bool)
-        quant = np.zeros(centre.shape)
-    # d E[g(λX)]/dλ at λ = 1: the radiance where it is recorded, 0 where it clips.
-    m_rgb = (x * unclipped).mean(axis=0)
-    clip_prob = 1.0 - unclipped.mean(axis=0)
-    del unclipped
-    s = _pooled_slope(m_rgb, mean, block)
-    expected = with_luminance(g.mean(axis=0) + s * (centre - mean))
-    g4, xs4 = with_luminance(g), with_luminance(x * s)
     w = LUMINANCE_WEIGHTS
-    var_sub = g4.var(axis=0, ddof=1)
-    dev = g4 - g4.mean(axis=0)
-    third = (dev**3).sum(axis=0) * (k / ((k - 1) * (k - 2))) if k > 2 else np.zeros_like(dev[0])
-    del dev
-    var_cal = (g4 - xs4).var(axis=0, ddof=1) / k
-    sd_ref = s * np.sqrt(np.maximum(centre_var, 0.0))
-    var_ref = np.concatenate([sd_ref**2, ((sd_ref @ w) ** 2)[..., None]], axis=-1)
+    chans = []            # per channel R, G, B: (x, g, unclipped, quant), (K,H,W) each
+    for c in range(3):
+        x = reps[..., c].astype(np.float64)
+        if encoding == "png":
+            codes = encode_fast(x)
+            chans.append((x, CODE_VALUE[codes], codes < 255, CODE_WIDTH2[codes].mean(0) / 12))
+        else:
+            g = x.astype(np.float32).astype(np.float64)
+            chans.append((x, g, np.ones(x.shape, bool), np.zeros(x.shape[1:])))
+    mean = np.stack([ch[0].mean(0) for ch in chans], axis=-1)
+    m_rgb = np.stack([(ch[0] * ch[2]).mean(0) for ch in chans], axis=-1)
+    clip_prob = 1.0 - np.stack([ch[2].mean(0) for ch in chans], axis=-1)
+    quant = np.stack([ch[3] for ch in chans], axis=-1)
+    s = _pooled_slope(m_rgb, mean, block)
+
+    def stats(g: np.ndarray, xs: np.ndarray) -> tuple:
+        gm = g.mean(0)
+        dev = g - gm
+        var = (dev * dev).sum(0) / (k - 1)
+        third = (dev * dev * dev).sum(0) * (k / ((k - 1) * (k - 2)))
+        r = g - xs
+        return gm, var, third, r.var(0, ddof=1) / k
+
+    per = [stats(ch[1], ch[0] * s[..., c]) for c, ch in enumerate(chans)]
+    gy = sum(w[c] * ch[1] for c, ch in enumerate(chans))
+    xsy = sum(w[c] * s[..., c] * ch[0] for c, ch in enumerate(chans))
+    del chans
+    per.append(stats(gy, xsy))
+    g_mean, var_sub, third, var_cal = (np.stack(col, axis=-1) for col in zip(*per, strict=True))
+    expected = g_mean + with_luminance(s * (centre - mean))
     quant4 = np.concatenate([quant, (quant @ (w * w))[..., None]], axis=-1)
-    dof_ref = np.broadcast_to(np.asarray(centre_dof, dtype=np.float64), centre.shape[:2])
     terms = [VarianceTerm(var_sub, float(k - 1)),
              VarianceTerm(var_cal, float(k - 1)),
-             VarianceTerm(var_ref, np.repeat(dof_ref[..., None], 4, axis=-1)),
+             _centre_term(s, centre_var, centre_dof),
              VarianceTerm(np.maximum(quant4 - var_sub, 0.0), np.inf)]
-    return NullModel(encoding, expected, with_luminance(m_rgb), with_luminance(mean), terms,
-                     third, clip_prob, with_luminance(centre))
+    return NullModel(encoding, expected, with_luminance(m_rgb), with_luminance(mean), s, terms,
+                     third, clip_prob, centre)

@@ -53,6 +53,8 @@ from harness.calibrate import (
     null_model,
     with_luminance,
 )
+from harness.executor import add_arguments as add_executor_arguments
+from harness.executor import from_args, grade_tasks, prefetch
 from harness.stats import BlockTest, VarianceTerm, adjust_pvalues, block_sum, block_test
 from renderer.cli import run_cli
 from renderer.config import Config
@@ -338,7 +340,8 @@ class Grader:
         self.resolution = float(resolution)
         self.candidates = list(candidates)
         self.mask = ~watermark_mask(h, w)
-        self._nulls: dict[tuple[str, str], NullModel] = {}
+        self._nulls: dict[str, NullModel] = {}
+        self._candidate_refs: dict[str, RenderResult] = {}
         # Lit and shadowed halves are unions of blocks, split at the median block luminance
         # of the calibration's mean image: not of the reference, whose noise is part of the
         # test (selecting pixels where the reference came out high would bias the test).
@@ -355,29 +358,20 @@ class Grader:
                          lit & (blum < median)),
         }
 
-    def null(self, encoding: str, candidate: Candidate | None = None,
-             scale: float | None = None) -> NullModel:
-        """The null model of a correct render (or of a candidate mistake, or of ground truth
-        times `scale`).  For a candidate the replicates are first multiplied, per pixel, by
-        candidate / reference mean, so that they sit near the candidate's mean with a
-        proportional spread and the first-order correction in null_model stays small."""
-        key = (encoding, candidate.name if candidate else "")
-        if scale is None and key in self._nulls:
-            return self._nulls[key]
-        ref = self.reference
-        mean, var, factor = ref.mean, ref.mean_variance, 1.0
-        if candidate is not None:
-            cand = candidate.reference()
-            mean, var = cand.mean, cand.mean_variance
-            factor = np.divide(mean, ref.mean, out=np.ones_like(mean), where=ref.mean > 0)
-        if scale is not None:
-            mean, var, factor = mean * scale, var * scale**2, factor * scale
-        reps = self.calibration.replicates
-        null = null_model(reps if np.all(factor == 1.0) else reps * factor, mean, var,
-                          np.maximum(ref.count - 1, 1), encoding, self.block)
-        if scale is None:
-            self._nulls[key] = null
-        return null
+    def null(self, encoding: str) -> NullModel:
+        """The null model of a correct render encoded as `encoding`, built once."""
+        if encoding not in self._nulls:
+            ref = self.reference
+            self._nulls[encoding] = null_model(self.calibration.replicates, ref.mean,
+                                               ref.mean_variance,
+                                               np.maximum(ref.count - 1, 1), encoding,
+                                               self.block)
+        return self._nulls[encoding]
+
+    def candidate_reference(self, cand: Candidate) -> RenderResult:
+        if cand.name not in self._candidate_refs:
+            self._candidate_refs[cand.name] = cand.reference()
+        return self._candidate_refs[cand.name]
 
     def _test(self, values: np.ndarray, null: NullModel) -> tuple[Family, np.ndarray]:
         diff = values - null.expected
@@ -429,11 +423,15 @@ class Grader:
     def explain(self, sub: Submission, fam: Family) -> dict | None:
         """Fit the submission against the expected images of known mistakes; the best one
         that leaves no rejection (and is not worse than a free global scale) is named."""
+        null = self.null(sub.encoding)
+        ref = self.reference
+        dof = np.maximum(ref.count - 1, 1)
         whole = fam.pooled_by_name("whole")
         fits = []
         if whole is not None and math.isfinite(whole.se) and whole.estimate > -1.0:
             lam = 1.0 + whole.estimate
-            sfam, _ = self._test(sub.values, self.null(sub.encoding, scale=lam))
+            scaled = null.recentred(lam * ref.mean, lam**2 * ref.mean_variance, dof)
+            sfam, _ = self._test(sub.values, scaled)
             word = "dark" if lam < 1 else "bright"
             fits.append(("global_scale", sfam, 2.0,
                          f"a global scale: the whole image is {abs(lam - 1):.1%} too {word} "
@@ -441,9 +439,10 @@ class Grader:
                          f"(1/continuation probability) or a wrong pdf or π factor"))
         for cand in self.candidates:
             try:
-                cnull = self.null(sub.encoding, cand)
+                c = self.candidate_reference(cand)
             except UserError:
                 continue
+            cnull = null.recentred(c.mean, c.mean_variance, np.maximum(c.count - 1, 1))
             cfam, _ = self._test(sub.values, cnull)
             fits.append((cand.name, cfam, 0.0, cand.cause))
         good = [(f.chi2 + penalty, name, f, text) for name, f, penalty, text in fits
@@ -557,6 +556,16 @@ class Group:
     seconds: dict
 
 
+def reference_spp(config: Config, ref_spp: int | None) -> int:
+    """The ground truth's spp: --ref-spp, else max(1024, 16·spp)."""
+    return ref_spp or max(1024, 16 * config.spp)
+
+
+def ground_truth_config(config: Config, spp: int) -> Config:
+    """What Mitsuba renders as the ground truth of `config` (fixed spp, REF_SEED)."""
+    return config.with_(spp=spp, adaptive_batch=0, seed=REF_SEED)
+
+
 def build_group(scene_path: Path, config: Config, *, k: int, ref_spp: int | None,
                 cache_dir: Path, refresh: bool, alpha: float, block: int | None,
                 resolution: float) -> Group:
@@ -569,10 +578,10 @@ def build_group(scene_path: Path, config: Config, *, k: int, ref_spp: int | None
     t0 = time.perf_counter()
     scene = load(scene_path)
     camera = place(scene, config.width, config.height)
-    spp = ref_spp or max(1024, 16 * config.spp)
+    spp = reference_spp(config, ref_spp)
 
     def ref_for(cfg: Config) -> RenderResult:
-        return reference(scene, camera, cfg.with_(spp=spp, adaptive_batch=0, seed=REF_SEED),
+        return reference(scene, camera, ground_truth_config(cfg, spp),
                          cache_dir=cache_dir, refresh=refresh)
 
     ref = ref_for(config)
@@ -795,6 +804,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--cache-dir", type=Path, default=Path(".cache/reference"),
                    help="reference cache; calibrations go to its calibration/ folder")
     p.add_argument("--refresh", action="store_true", help="recompute cached entries")
+    add_executor_arguments(p)
     return p
 
 
@@ -829,6 +839,12 @@ def main(argv: list[str]) -> int:
             for s in specs]
 
     t_start = time.perf_counter()
+    with from_args(args) as executor:  # elsewhere: fill the caches first (not with --refresh)
+        wanted = {(str(s.scene.resolve()), str(configs[s.config])): (s.scene, configs[s.config])
+                  for s in specs}
+        if not args.refresh:
+            prefetch(executor, grade_tasks(wanted.values(), k=args.k, ref_spp=args.ref_spp,
+                                           cache_dir=args.cache_dir), "renders")
     groups: dict[tuple[str, str], Group] = {}
     entries: list[tuple[Spec, Grade, int]] = []
     t_grading = 0.0

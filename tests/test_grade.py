@@ -31,6 +31,7 @@ from harness.calibrate import (
     calibrate,
     calibration_key,
     code_values,
+    encode_fast,
     null_model,
     with_luminance,
 )
@@ -222,6 +223,13 @@ def test_quantization_floor_keeps_nearly_deterministic_images_consistent():
     assert verdicts.count("biased") <= fa_bound(20)
     g = grader.grade(as_png(spp_mean(mu, 3, rel_var=rel_var) * 0.97))
     assert g.verdict == "biased"
+
+
+def test_fast_encoding_is_the_cs184_encoding():
+    rng = np.random.default_rng(5)
+    x = np.concatenate([rng.exponential(0.2, 200_000), THRESHOLDS[1:256],
+                        np.nextafter(THRESHOLDS[1:256], 0), [0.0, -1.0, np.nan, np.inf, 1e30]])
+    np.testing.assert_array_equal(encode_fast(x), encode_cs184(x))
 
 
 def test_null_model_interval_values_and_floor():
