@@ -137,6 +137,10 @@ def bench_mitsuba(scene: Scene, camera: Camera, primary, rays, repeat: int) -> d
 
     from harness.mitsuba import import_mitsuba, load_scene, mitsuba_variant
 
+    if mitsuba_variant() != "llvm_ad_rgb":
+        raise UserError(f"Mitsuba runs {mitsuba_variant()} here, not llvm_ad_rgb (see "
+                        "harness.mitsuba); its per-ray figures would mean nothing: rerun "
+                        "with --no-mitsuba", where="bench bvh")
     mi = import_mitsuba()
     t0 = time.perf_counter()
     mscene = load_scene(scene, camera)

@@ -8,7 +8,9 @@ Build (`build_accel`) runs in numba over per-primitive boxes; three split rules:
   mean centroid, halve the range when one side would be empty (all centroids equal);
 - "none": one leaf holding everything (brute force, the reference the tests compare to).
 
-Every rule stops at `max_leaf_size` primitives, as the homework does.  The binary tree
+No leaf holds more than `max_leaf_size` primitives (the homework's rule stops exactly
+there); SAH also splits a smaller node when its cost model says that pays, which keeps
+far-apart primitives (a Cornell box's floor and ceiling) out of one leaf.  The binary tree
 the rule builds is then collapsed into a 4-wide one for traversal (each record opens its
 largest interior children until it has four), stored as 128-byte records holding the
 four child boxes in float32 (rounded outwards, so they still contain their primitives)
@@ -50,6 +52,10 @@ from renderer.scene import Scene
 MAX_DEPTH = 64  # the build never makes a deeper binary tree
 STACK = 3 * MAX_DEPTH + 8  # traversal stack: ≤ 3 pending siblings per level, + 4 spare
 SAH_BINS = 32
+# SAH cost of visiting a node, in units of one primitive test, for deciding whether a
+# node of at most max_leaf_size primitives is worth splitting (2 measured fastest of
+# 1, 2, 3, 4 on CBbunny and cornell_blob)
+SAH_TRAVERSAL_COST = 2.0
 METHODS = {"none": 0, "homework": 1, "sah": 2}
 # The slab test's far distance is scaled up by 1 + 2·γ₃ (Pharr, Jakob, Humphreys, PBRT 3e
 # §3.9.2) so that rounding never culls a box the ray really enters.
@@ -153,8 +159,9 @@ def _partition_bin(order, start, end, cent, axis, lo, scale, split_bin):
 @njit(cache=True)
 def _sah_split(order, start, end, pmin, pmax, cent, cb, counts, boxes, right_area,
                right_count, acc):
-    """Binned SAH over the three axes; returns (axis, lo, scale, bin) of the cheapest
-    split or axis −1 when every centroid coincides."""
+    """Binned SAH over the three axes; returns (axis, lo, scale, bin, cost) of the
+    cheapest split, cost = n_L·A_L + n_R·A_R (half areas), or axis −1 when every
+    centroid coincides."""
     best_cost, best_axis, best_bin = math.inf, -1, 0
     best_lo, best_scale = 0.0, 0.0
     for axis in range(3):
@@ -202,19 +209,22 @@ def _sah_split(order, start, end, pmin, pmax, cent, cb, counts, boxes, right_are
             if cost < best_cost:
                 best_cost, best_axis, best_bin = cost, axis, b
                 best_lo, best_scale = lo, scale
-    return best_axis, best_lo, best_scale, best_bin
+    return best_axis, best_lo, best_scale, best_bin, best_cost
 
 
 @njit(cache=True)
-def _choose_split(order, start, end, pmin, pmax, cent, cb, method, depth, scratch):
-    """Split point of order[start:end] (sorted in place), by the homework rule or SAH.
+def _choose_split(order, start, end, pmin, pmax, cent, cb, method, depth, max_leaf,
+                  scratch):
+    """Split point of order[start:end] (sorted in place), by the homework rule or SAH;
+    −1 for "make a leaf" (SAH only, for n ≤ max_leaf, when splitting would not pay).
 
     Falls back to halving when a side would be empty (all centroids coincide) and near
     MAX_DEPTH, where halving bounds the levels still to come by log2(n)."""
     n = end - start
     mid = start
     if depth + math.ceil(math.log2(n)) + 2 >= MAX_DEPTH:
-        pass
+        if n <= max_leaf:
+            return -1
     elif method == 1:
         axis = 0
         for j in range(1, 3):
@@ -226,8 +236,13 @@ def _choose_split(order, start, end, pmin, pmax, cent, cb, method, depth, scratc
         mid = _partition_mean(order, start, end, cent, axis, mean / n)
     else:
         counts, boxes, right_area, right_count, box_acc = scratch
-        axis, lo, scale, b = _sah_split(order, start, end, pmin, pmax, cent, cb,
-                                        counts, boxes, right_area, right_count, box_acc)
+        axis, lo, scale, b, cost = _sah_split(order, start, end, pmin, pmax, cent, cb,
+                                              counts, boxes, right_area, right_count,
+                                              box_acc)
+        if n <= max_leaf:  # a leaf is allowed: split only where SAH says it pays
+            area = _half_area(cb[0], cb[1], cb[2], cb[3], cb[4], cb[5])
+            if axis < 0 or not SAH_TRAVERSAL_COST + cost / area < n:
+                return -1
         if axis >= 0:
             mid = _partition_bin(order, start, end, cent, axis, lo, scale, b)
     if mid in (start, end):
@@ -275,10 +290,15 @@ def _build(pmin, pmax, cent, method, max_leaf):
         _range_bounds(order, start, end, pmin, pmax, cent, cb)
         bounds[node, :] = cb[:6]
         n = end - start
-        if method == 0 or n <= max_leaf:
+        # the homework stops at max_leaf_size; SAH may still split a small node that
+        # mixes far-apart primitives (two walls in one leaf would be tested by every ray)
+        mid = -1
+        if method == 2 and n > 1 or method == 1 and n > max_leaf:
+            mid = _choose_split(order, start, end, pmin, pmax, cent, cb, method, depth,
+                                max_leaf, scratch)
+        if mid < 0:
             child[node], count[node] = start, n
             continue
-        mid = _choose_split(order, start, end, pmin, pmax, cent, cb, method, depth, scratch)
         c = n_nodes
         n_nodes += 2
         child[node], count[node] = c, -1
