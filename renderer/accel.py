@@ -600,6 +600,10 @@ def _traverse(acc, ox, oy, oz, dx, dy, dz, tmin, tmax, shadow, counters):
                 stack_ref[pos], stack_cnt[pos], stack_t[pos] = ref, cnt_j, dists[j]
                 _prefetch_child(nb, data, ref, cnt_j)
             sp += n_hit
+            if n_hit > 0:  # the nearest hit child, on top, needs no distance check
+                sp -= 1
+                cur, cnt = stack_ref[sp], stack_cnt[sp]
+                continue
         # pop the nearest pending node that can still hold a hit no farther than best_t
         while sp > 0:
             sp -= 1
