@@ -783,27 +783,30 @@ def _fails(check, kernel, case) -> bool:
 
 def _minimal_failure(strategy, check, planted, budget: int):
     """hypothesis.find's shrunk case on which `planted` fails its property, searching at
-    most `budget` examples and then shrinking with at most SHRINK_CALLS more evaluations
-    (past that the condition answers False, so shrinking stops where it got).  The case
-    must pass with the real kernel, so the failure is the planted bug's."""
-    calls = [0, 0]  # evaluations, evaluations when the first failure was found
+    most `budget` examples and then shrinking with at most SHRINK_CALLS new evaluations
+    (past that, cases not seen before count as passing, so shrinking stops where it got;
+    answers are remembered so a replayed case gets the same one).  The case must pass with
+    the real kernel, so the failure is the planted bug's."""
+    seen: dict[str, bool] = {}
+    first = [0]  # evaluations when the first failure was found
 
     def fails(case) -> bool:
-        calls[0] += 1
-        if calls[1] and calls[0] - calls[1] > SHRINK_CALLS:
-            return False
-        failed = _fails(check, planted, case)
-        if failed and not calls[1]:
-            calls[1] = calls[0]
-        return failed
+        key = repr(case)
+        if key not in seen:
+            if first[0] and len(seen) - first[0] >= SHRINK_CALLS:
+                return False
+            seen[key] = _fails(check, planted, case)
+            if seen[key] and not first[0]:
+                first[0] = len(seen)
+        return seen[key]
 
     found = find(strategy, fails, settings=settings(max_examples=budget, database=None,
                                                     derandomize=True, deadline=None))
     try:
         check(planted, found)
     except AssertionError as err:
-        print(f"\nplanted bug found after {calls[1]} examples, shrunk in "
-              f"{calls[0] - calls[1]} evaluations; minimal example: {err}")
+        print(f"\nplanted bug found after {first[0]} examples, shrunk in "
+              f"{len(seen) - first[0]} evaluations; minimal example: {err}")
     return found
 
 
