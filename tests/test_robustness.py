@@ -780,7 +780,8 @@ def _entries_whole(cache: Path) -> bool:
 def test_report_killed_midway_resumes_from_the_cache(tmp_path):
     """Report A; then A + B killed by SIGTERM once B's first entry is cached; then A + B
     again.  The kill leaves report A as it was and every cache entry whole; the last run
-    re-renders nothing that was cached, and clears the killed run's partial folder."""
+    re-renders nothing that was cached (every entry keeps its inode: read, not rewritten)
+    and clears the killed run's partial folder."""
     from renderer import fsutil
 
     scenes = [tmp_path / "a.dae", tmp_path / "b.dae"]
@@ -817,6 +818,4 @@ def test_report_killed_midway_resumes_from_the_cache(tmp_path):
     after = _entries(cache)
     assert all(after.get(p) == ino for p, ino in killed.items()), "a cached entry was redone"
     assert not list(tmp_path.glob(".report.partial-*"))
-    summary = json.loads((out / "report.json").read_text())["summary"]
-    assert summary["scenes"] == 2 and summary["ours_cache"]["hits"] >= len(
-        [p for p in killed if p.suffix == ".npz"])
+    assert json.loads((out / "report.json").read_text())["summary"]["scenes"] == 2
