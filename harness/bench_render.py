@@ -4,7 +4,8 @@ Default: CBspheres_lambertian at 480×360, `-s 64 -l 4 -m 5`, ours against Mitsu
 `path` integrator (max_depth 6) in its `llvm_ad_rgb` variant on the same scene export
 and camera.  Both sides are timed twice in this process: the first render includes the
 JIT (numba compiling or loading its cache; Dr.Jit tracing and compiling its kernel), the
-second is warm.  The ratios compare like with like.  The CS184 staff binary's figure for
+second is warm.  The ratios compare like with like, in wall time and in CPU seconds (the
+latter barely moves when other processes share the cores).  The CS184 staff binary's figure for
 the same settings (42 s on 2 threads, DESIGN.md) is printed for reference.
 """
 
@@ -39,10 +40,11 @@ def bench_ours(scene, config: Config) -> dict:
     camera = place(scene, config.width, config.height)
     out = {}
     for label in ("cold", "warm"):
-        start = time.perf_counter()
+        start, cpu = time.perf_counter(), time.process_time()
         acc = build_accel(scene)
         result = render(scene, config, accel=acc, camera=camera)
         out[f"{label}_s"] = time.perf_counter() - start
+        out[f"{label}_cpu_s"] = time.process_time() - cpu
     out["render_s"] = result.stats["seconds"]
     out["mrays_per_s"] = result.stats["mrays_per_s"]
     out["rays"] = (result.stats["camera_rays"] + result.stats["shadow_rays"]
@@ -62,9 +64,10 @@ def bench_mitsuba(scene, config: Config) -> dict:
     mi_scene = load_scene(scene, camera, max_depth=config.max_depth, spp=config.spp)
     out["load_s"] = time.perf_counter() - start
     for label, seed in (("cold", 0), ("warm", 1)):
-        start = time.perf_counter()
+        start, cpu = time.perf_counter(), time.process_time()
         image = np.asarray(mi.render(mi_scene, spp=config.spp, seed=seed))  # forces eval
         out[f"{label}_s"] = time.perf_counter() - start
+        out[f"{label}_cpu_s"] = time.process_time() - cpu
         mean = float(image[..., :3].mean())
     out["mean"] = mean
     return out
@@ -80,7 +83,10 @@ def report(config: Config, scene_path: Path, ours: dict, mits: dict | None) -> s
                      f"{mits['warm_s']:7.2f} s   ({mits['variant']}, path max_depth "
                      f"{config.max_depth + 1}; scene load {mits['load_s']:.2f} s)")
         lines.append(f"  ratio ours/mitsuba: warm {ours['warm_s'] / mits['warm_s']:.2f}×, "
-                     f"first {ours['cold_s'] / mits['cold_s']:.2f}× (target ≤ 2×)")
+                     f"first {ours['cold_s'] / mits['cold_s']:.2f}× (target ≤ 2×); in CPU "
+                     f"seconds (robust to a busy machine) warm "
+                     f"{ours['warm_cpu_s'] / mits['warm_cpu_s']:.2f}× "
+                     f"({ours['warm_cpu_s']:.1f} vs {mits['warm_cpu_s']:.1f} CPU s)")
         lines.append(f"  mean radiance: ours {ours['mean']:.4f}, mitsuba {mits['mean']:.4f}")
     lines.append(f"  CS184 staff binary: {STAFF_SECONDS:.0f} s → ours warm is "
                  f"{STAFF_SECONDS / ours['warm_s']:.1f}× faster")
