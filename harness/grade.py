@@ -695,8 +695,7 @@ def write_images(folder: Path, name: str, g: Grade) -> dict[str, str]:
 
     err = upsample(_diverging(g.block_bias, lim), bt.block, shape)
     dim = (g.display.astype(np.float64) * 0.45).astype(np.uint8)
-    where = _outlined(_outlined(dim, g.no_power, bt.block, (90, 90, 90)),
-                      g.family.rejected_blocks, bt.block, (255, 40, 40))
+    where = _outlined(dim, g.family.rejected_blocks, bt.block, (255, 40, 40))
     out = {}
     for kind, img in (("submission", g.display), ("error", err), ("differs", where)):
         rel = f"images/{name}_{kind}.png"
