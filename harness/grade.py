@@ -421,8 +421,11 @@ class Grader:
         return grade
 
     def explain(self, sub: Submission, fam: Family) -> dict | None:
-        """Fit the submission against the expected images of known mistakes; the best one
-        that leaves no rejection (and is not worse than a free global scale) is named."""
+        """Fit the submission against the expected images of known mistakes: a free global
+        scale (fitted on the whole image) and each candidate (its own Mitsuba reference).  A
+        fit explains the submission when the same family of tests, run against it, rejects
+        nothing; among those the one with the smallest Σ z² over the blocks wins, the scale
+        charged 2 for its fitted parameter (AIC).  None when nothing explains it."""
         null = self.null(sub.encoding)
         ref = self.reference
         dof = np.maximum(ref.count - 1, 1)
