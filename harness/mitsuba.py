@@ -244,8 +244,9 @@ class Export:
         for name, data in self.files.items():
             fsutil.write_bytes(folder / name, data)
         for stale in meshes.glob("*.ply") if meshes.is_dir() else []:
-            if f"meshes/{stale.name}" not in self.files:
-                stale.unlink()
+            # dot-files are temporaries of a writer racing on this folder (fsutil)
+            if f"meshes/{stale.name}" not in self.files and not stale.name.startswith("."):
+                stale.unlink(missing_ok=True)
         fsutil.write_text(folder / "scene.xml", self.xml)
         fsutil.write_text(folder / "export.json", json.dumps(self.meta, indent=2) + "\n")
         return folder / "scene.xml"
