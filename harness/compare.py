@@ -64,18 +64,19 @@ def mean_and_variance(result: RenderResult, channels: str = "luminance"
 
 def welch_blocks(a: RenderResult, b: RenderResult, block: int = 8, alpha: float = 0.01,
                  correction: str = "holm", *, channels: str = "luminance",
-                 mask: np.ndarray | None = None, rtol: float = 1e-5) -> BlockTest:
+                 mask: np.ndarray | None = None, rtol: float = 1e-5,
+                 margin: float = 0.0) -> BlockTest:
     """Welch's t-test of E[a] = E[b] per block×block pixel block; a is the render under test,
     b the reference (biases are reported relative to b).  Family-wise error rate α across all
     blocks (and channels) by Holm or Šidák.  Pixels with < 2 samples on either side, or outside
-    mask, are left out."""
+    mask, are left out.  margin: see harness.stats.block_test."""
     if a.shape != b.shape:
         raise ValueError(f"image sizes differ: {a.shape} vs {b.shape}")
     mean_a, term_a, ok_a = mean_and_variance(a, channels)
     mean_b, term_b, ok_b = mean_and_variance(b, channels)
     keep = ok_a & ok_b if mask is None else ok_a & ok_b & mask
     return block_test(mean_a - mean_b, [term_a, term_b], ref=mean_b, block=block, mask=keep,
-                      rtol=rtol, alpha=alpha, correction=correction)
+                      rtol=rtol, alpha=alpha, correction=correction, margin=margin)
 
 
 def metrics(test_mean: np.ndarray, ref_mean: np.ndarray) -> dict[str, float]:
@@ -221,9 +222,10 @@ class Comparison:
 
 def compare(test: RenderResult, ref: RenderResult, *, block: int = 8, alpha: float = 0.01,
             correction: str = "holm", channels: str = "luminance",
-            mask: np.ndarray | None = None) -> Comparison:
+            mask: np.ndarray | None = None, margin: float = 0.0) -> Comparison:
     """Welch's block test and the metrics of test against ref, in one Comparison."""
-    welch = welch_blocks(test, ref, block, alpha, correction, channels=channels, mask=mask)
+    welch = welch_blocks(test, ref, block, alpha, correction, channels=channels, mask=mask,
+                         margin=margin)
     return Comparison(welch, metrics(test.mean, ref.mean), test.mean, ref.mean, channels)
 
 

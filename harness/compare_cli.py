@@ -13,6 +13,7 @@ import sys
 import time
 from pathlib import Path
 
+from harness.configs import bias_margin
 from harness.pipeline import DEFAULT_CACHE, SceneRun, render_ours, render_reference
 from renderer.config import Config
 from renderer.errors import UserError
@@ -54,7 +55,7 @@ def main(argv: list[str]) -> int:
         print(f"reference: rendered in Mitsuba at {ref_spp} spp in "
               f"{ref.stats.get('seconds', 0.0):.2f} s (now cached)")
     print(f"ours: {t_ours:.2f} s")
-    cmp = compare(ours, ref, block=args.block, alpha=args.alpha)
+    cmp = compare(ours, ref, block=args.block, alpha=args.alpha, margin=bias_margin(config))
     print(cmp.summary())
     if args.out:
         from renderer.fsutil import write_text

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from harness.compare import Comparison, compare
-from harness.configs import Plan, Planned, plan
+from harness.configs import Plan, Planned, bias_margin, plan
 from renderer.camera import Camera, place
 from renderer.config import Config
 from renderer.result import RenderResult
@@ -49,6 +49,7 @@ class Preset:
 
 PRESETS = {
     "ci": Preset("ci", 48, 36, 64, 256, block=12),
+    "tiny": Preset("tiny", 32, 24, 16, 64, block=8, view=(480, 360)),  # report tests
     "quick": Preset("quick", 96, 72, 64, 256, block=8, view=(480, 360)),
     "full": Preset("full", 480, 360, 256, 2048, block=16),
 }
@@ -136,5 +137,6 @@ def run_config(run: SceneRun, planned: Planned, preset: Preset, *,
     ref = render_reference(run, planned.config, preset.ref_spp, cache_dir=cache_dir,
                            refresh=refresh)
     comparison = compare(ours, ref, block=preset.block,
-                         alpha=preset.alpha if alpha is None else alpha)
+                         alpha=preset.alpha if alpha is None else alpha,
+                         margin=bias_margin(planned.config))
     return Outcome(planned, ours, ref, comparison)

@@ -184,7 +184,8 @@ class BlockTest:
 
 def block_test(diff: np.ndarray, terms: Sequence[VarianceTerm], *, ref: np.ndarray,
                block: int = 8, mask: np.ndarray | None = None, rtol: float = 1e-5,
-               alpha: float = 0.01, correction: str = "holm") -> BlockTest:
+               alpha: float = 0.01, correction: str = "holm", margin: float = 0.0
+               ) -> BlockTest:
     """Test, per block, that the mean of diff (H,W) or (H,W,C) is zero, given independent
     per-pixel variance terms; ref (same shape) is the reference the bias is relative to.
 
@@ -192,7 +193,10 @@ def block_test(diff: np.ndarray, terms: Sequence[VarianceTerm], *, ref: np.ndarr
     rounding (a constant emitter stored as 0.3 in one renderer and 0.30000001 in the other) do
     not count as bias; biases below rtol are not light transport.  Blocks where both sides are
     exactly constant and equal get p = 1, constant and different p = 0, never NaN.
-    mask (H,W) keeps pixels (e.g. drops a watermark or pixels with fewer than 2 samples)."""
+    mask (H,W) keeps pixels (e.g. drops a watermark or pixels with fewer than 2 samples).
+    margin δ ≥ 0 widens the null to |bias| ≤ δ·|reference block mean| (an estimator known to
+    be biased by up to δ, such as adaptive sampling's stopping rule): the statistic is
+    (|estimate| − δ·|ref|)⁺ / se, so only biases beyond the margin are rejected."""
     diff = np.asarray(diff, dtype=np.float64)
     shape = diff.shape[:2]
     if mask is None:
@@ -222,7 +226,8 @@ def block_test(diff: np.ndarray, terms: Sequence[VarianceTerm], *, ref: np.ndarr
     se = np.sqrt(v_scaled) / p_count
     with np.errstate(divide="ignore", invalid="ignore"):
         dof = np.where(var2_over_dof > 0, v_scaled**2 / var2_over_dof, np.inf)
-        t = np.where(se > 0, estimate / se, np.where(estimate == 0, 0.0, np.inf))
+        excess = np.sign(estimate) * np.maximum(np.abs(estimate) - margin * np.abs(ref_mean), 0)
+        t = np.where(se > 0, excess / se, np.where(excess == 0, 0.0, np.inf))
     p = t_pvalue(t, dof)
 
     tested = np.broadcast_to((npix > 0).reshape(bshape), p.shape).copy()

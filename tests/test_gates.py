@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from bias_injection import direct_without_cosine, scaled
 
-from harness.configs import DEPTHS, LIGHT_SWEEP
+from harness.configs import DEPTHS, LIGHT_SWEEP, bias_margin
 from harness.pipeline import PRESETS, SceneRun, render_ours, render_reference, run_config
 from scenes.make_scenes import bundled_scenes
 
@@ -71,7 +71,8 @@ def _gate(run, config, ours, gate_alpha, cache_dir):
     from harness.compare import compare
 
     ref = render_reference(run, config, PRESET.ref_spp, cache_dir=cache_dir)
-    return compare(ours, ref, block=PRESET.block, alpha=gate_alpha)
+    return compare(ours, ref, block=PRESET.block, alpha=gate_alpha,
+                   margin=bias_margin(config))
 
 
 def _direct(run):
@@ -129,4 +130,14 @@ def test_gate_rejects_hemisphere_sampling_with_pdf_one_over_pi(scene_runs, gate_
     run = scene_runs["cornell_empty"]
     cfg = {p.name: p for p in run.plan(PRESET).configs}["direct_hemisphere"].config
     cmp = _gate(run, cfg, scaled(render_ours(run, cfg), 0.5), gate_alpha, cache_dir)
+    assert cmp.verdict == "biased", cmp.summary()
+
+
+def test_adaptive_gate_rejects_a_bias_beyond_its_margin(scene_runs, gate_alpha, cache_dir):
+    """The adaptive gate accepts the stopping rule's own bias (≤ tol/1.96) but not more:
+    an adaptive render 6% too dark must be rejected."""
+    run = scene_runs["point_lit"]
+    cfg = {p.name: p for p in run.plan(PRESET).configs}["adaptive"].config
+    assert bias_margin(cfg) < 0.06
+    cmp = _gate(run, cfg, scaled(render_ours(run, cfg), 0.94), gate_alpha, cache_dir)
     assert cmp.verdict == "biased", cmp.summary()
