@@ -34,6 +34,9 @@ from pathlib import Path
 from tqdm import tqdm
 
 from harness import report_estimate as est
+from harness.configs import Plan
+from harness.executor import Executor, from_args, prefetch, report_tasks
+from harness.executor import add_arguments as add_executor_arguments
 from harness.pipeline import PRESETS, Preset, SceneRun
 from harness.render_cache import RenderCache
 from harness.report_cache import OutputCache
@@ -291,9 +294,24 @@ def run_scene(work: SceneWork, ctx: Context, display: str, position: int = 1) ->
     }
 
 
+def select_configs(work: SceneWork, names: list[str] | None) -> SceneWork:
+    """The scene's work restricted to the configs `names` (None: all), with the normal
+    image and the convergence series kept."""
+    if not names:
+        return work
+    plan = Plan([p for p in work.plan.configs if p.name in names],
+                {**work.plan.left_out, "not_selected": "not selected (--configs)"})
+    planned = set(work.plan.names())
+    items = [i for i in work.items if i.name in names or i.name not in planned]
+    return SceneWork(work.run, work.slug, plan, items)
+
+
 def generate(paths: list[Path], preset: Preset, out: Path, *, cache: Path = DEFAULT_CACHE,
-             command: str = "", bench: bool = True) -> dict:
-    """Render, compare and write the whole report to `out`; returns report.json's dict."""
+             command: str = "", bench: bool = True, configs: list[str] | None = None,
+             executor: Executor | None = None) -> dict:
+    """Render, compare and write the whole report to `out`; returns report.json's dict.
+    configs: only these planned configs; executor: where the renders run (the caches are
+    filled through it first when it is parallel, see harness.executor)."""
     t_start = time.perf_counter()
     runs = [SceneRun.load(p, view=preset.view)
             for p in tqdm(paths, desc="loading scenes", leave=False)]
@@ -304,18 +322,24 @@ def generate(paths: list[Path], preset: Preset, out: Path, *, cache: Path = DEFA
     tmp = out.parent / f".{out.name}.partial-{os.getpid()}"
     tmp.mkdir()
     try:
-        n_configs = sum(len(r.plan(preset).configs) for r in runs)
+        n_configs = sum(len([p for p in r.plan(preset).configs
+                             if not configs or p.name in configs]) for r in runs)
+        if configs and not n_configs:
+            raise UserError(f"no scene plans any of {', '.join(configs)}", where="--configs")
         alpha = 1.0 - (1.0 - preset.alpha) ** (1.0 / max(1, n_configs))
         ctx = Context(tmp, preset, cache / "reference", RenderCache(cache / "ours"),
                       output_cache(cache), alpha)
         taken: set[str] = set()
-        works = [scene_work(ctx, r, slugify(r.name, taken)) for r in runs]
+        works = [select_configs(scene_work(ctx, r, slugify(r.name, taken)), configs)
+                 for r in runs]
         guess = estimate(works, ctx)
         print(f"harness.report: {len(works)} scenes, {n_configs} configs at {preset.width}×"
               f"{preset.height}, {preset.spp} spp (Mitsuba {preset.ref_spp}); "
               f"{guess['ours_renders']} of our renders and {guess['mitsuba_renders']} Mitsuba "
               f"references to make; estimated {est.format_seconds(guess['seconds'])}",
               flush=True)
+        if executor is not None:
+            prefetch(executor, report_tasks(works, ctx), "renders")
         cols = columns(works)
         scenes = []
         for work, path in zip(tqdm(works, desc="scenes", position=0, unit="scene"), paths,
@@ -459,6 +483,9 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
                     help="cache root (ours/ and reference/ below it; default .cache)")
     ap.add_argument("--no-bench", dest="bench", action="store_false",
                     help="leave out Part 2's BVH benchmark")
+    ap.add_argument("--configs", nargs="+", metavar="NAME",
+                    help="only these planned configs (e.g. direct_light depth_5)")
+    add_executor_arguments(ap)
     return ap.parse_args(argv)
 
 
@@ -467,8 +494,10 @@ def main(argv: list[str]) -> int:
     preset = PRESETS[args.preset or "quick"]
     paths = resolve_scenes(args.scenes)
     out = args.out or default_out(preset, args.scenes)
-    report = generate(paths, preset, out, cache=args.cache, bench=args.bench,
-                      command=" ".join(["python -m harness.report", *argv]))
+    with from_args(args) as executor:
+        report = generate(paths, preset, out, cache=args.cache, bench=args.bench,
+                          configs=args.configs, executor=executor,
+                          command=" ".join(["python -m harness.report", *argv]))
     s = report["summary"]
     print(f"harness.report: wrote {(out / 'index.html').resolve()}")
     print(f"{s['scenes']} scenes, {s['configs']} configs: {s['passed']} passed, "
