@@ -15,12 +15,13 @@ from pathlib import Path
 
 from harness.configs import bias_margin
 from harness.pipeline import DEFAULT_CACHE, SceneRun, render_ours, render_reference
+from renderer.cli import ArgumentParser
 from renderer.config import Config
 from renderer.errors import UserError
 
 
 def main(argv: list[str]) -> int:
-    ap = argparse.ArgumentParser(prog="python -m harness.compare", description=__doc__,
+    ap = ArgumentParser(prog="python -m harness.compare", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("scene", type=Path, help="CS184 .dae scene")
     ap.add_argument("--config", default="-s 64 -l 4 -m 5 -r 120 90",

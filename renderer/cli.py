@@ -1,27 +1,52 @@
-"""What every command-line entry point shares: user errors become one line and exit 2."""
+"""What every command-line entry point shares: user errors become one line and exit 2.
+
+`ArgumentParser` turns argparse's usage errors into UserError (argparse would print the
+usage block and exit by itself); `run_cli` maps UserError to one line on stderr and exit
+code 2, SIGINT/SIGTERM to a clean exit (130/143) that runs every `finally` — so atomic
+writes remove their temporaries — and SceneWarnings to one `prog: warning:` line.
+"""
 
 from __future__ import annotations
 
+import argparse
+import signal
 import sys
 import traceback
+import warnings
 from collections.abc import Callable, Sequence
 
 from renderer.errors import UserError
 
 
+class Terminated(BaseException):
+    """SIGTERM, raised in the main thread so cleanup code runs as for Ctrl-C."""
+
+
+class ArgumentParser(argparse.ArgumentParser):
+    """argparse whose usage errors are UserErrors: one line, exit 2, via run_cli."""
+
+    def error(self, message: str):
+        raise UserError(message, where="command line")
+
+
 def run_cli(main: Callable[[list[str]], int | None], argv: Sequence[str] | None = None) -> int:
     """Run `main(argv)`; a UserError prints `prog: error: <message>` on stderr and returns 2.
 
-    `--debug` anywhere in argv keeps the traceback for user errors too.  KeyboardInterrupt
-    returns 130 without a traceback (outputs are written atomically, nothing half-done).
+    `--debug` anywhere in argv keeps the traceback for user errors too.  Ctrl-C returns 130
+    and SIGTERM 143, both without a traceback and after unwinding (outputs are written
+    atomically: nothing half-done is left under its final name).
     """
     args = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in args
     if debug:
         args.remove("--debug")
     prog = _prog_name()
+    previous = signal.getsignal(signal.SIGTERM)
+    signal.signal(signal.SIGTERM, _raise_terminated)
     try:
-        return int(main(args) or 0)
+        with warnings.catch_warnings():
+            warnings.showwarning = _one_line_warning(prog)
+            return int(main(args) or 0)
     except UserError as err:
         if debug:
             traceback.print_exc()
@@ -30,6 +55,21 @@ def run_cli(main: Callable[[list[str]], int | None], argv: Sequence[str] | None 
     except KeyboardInterrupt:
         print(f"{prog}: interrupted", file=sys.stderr)
         return 130
+    except Terminated:
+        print(f"{prog}: terminated", file=sys.stderr)
+        return 143
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _raise_terminated(signum, frame):
+    raise Terminated()
+
+
+def _one_line_warning(prog: str):
+    def show(message, category, filename, lineno, file=None, line=None):
+        print(f"{prog}: warning: {message}", file=file or sys.stderr)
+    return show
 
 
 def _prog_name() -> str:

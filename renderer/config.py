@@ -17,6 +17,7 @@ import argparse
 import shlex
 from dataclasses import asdict, dataclass, replace
 
+from renderer.cli import ArgumentParser
 from renderer.errors import UserError
 
 
@@ -73,17 +74,12 @@ class Config:
     def parse(cls, text: str | list[str], base: Config | None = None) -> Config:
         """Read CS184 flags; unknown flags or bad values raise UserError."""
         argv = shlex.split(text) if isinstance(text, str) else list(text)
-        parser = _ArgParser(add_help=False)
+        parser = ArgumentParser(add_help=False)
         add_flags(parser)
         ns, rest = parser.parse_known_args(argv)
         if rest:
             raise UserError(f"unknown option(s) {' '.join(rest)!r}", where="config")
         return from_namespace(ns, base)
-
-
-class _ArgParser(argparse.ArgumentParser):
-    def error(self, message: str):  # argparse would print usage and exit(2)
-        raise UserError(message, where="command line")
 
 
 def _positive(kind):

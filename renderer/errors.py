@@ -15,5 +15,11 @@ class UserError(Exception):
         self.path = path
         self.where = where
         self.what = what
-        parts = [p for p in (path, where) if p]
-        super().__init__(": ".join([*parts, what]) if parts else what)
+        parts = [_printable(p) for p in (path, where, what) if p]
+        super().__init__(": ".join(parts))
+
+
+def _printable(text: str) -> str:
+    """The text with control characters escaped, so a message stays on one line even when
+    a file name holds a newline."""
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in str(text))

@@ -11,6 +11,8 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
+from renderer.errors import UserError
+
 _UMASK = os.umask(0)
 os.umask(_UMASK)
 
@@ -22,15 +24,22 @@ def atomic_path(target: str | os.PathLike) -> Iterator[Path]:
     The temporary keeps the target's suffix so libraries that pick a format by extension
     (OpenEXR, PNG writers) still work."""
     target = Path(target)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=f".tmp{target.suffix}",
-                               dir=target.parent)
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=f".tmp{target.suffix}",
+                                   dir=target.parent)
+    except OSError as err:
+        raise UserError(f"cannot write here: {err.strerror or err}", path=str(target)) from None
     os.close(fd)
     tmp_path = Path(tmp)
     os.chmod(tmp_path, 0o666 & ~_UMASK)  # mkstemp makes 0600; outputs get the usual mode
     try:
         yield tmp_path
-        os.replace(tmp_path, target)
+        try:
+            os.replace(tmp_path, target)
+        except OSError as err:
+            raise UserError(f"cannot write here: {err.strerror or err}",
+                            path=str(target)) from None
     finally:
         with contextlib.suppress(FileNotFoundError):
             tmp_path.unlink()

@@ -98,7 +98,7 @@ CLI_CASES = [
     ("harness.compare", ["BAD.dae"], "not well-formed XML"),
     ("harness.compare", [str(SCENE), "--config", "-s x"], "argument -s"),
     ("harness.compare", [str(SCENE), "--alpha", "nan"], "--alpha must be in (0, 1)"),
-    _known("harness.compare", [], ARGPARSE_USAGE),
+    ("harness.compare", [], "the following arguments are required: scene"),
     ("harness.grade", [], "nothing to grade"),
     ("harness.grade", ["--bogus"], "unrecognized arguments: --bogus"),
     ("harness.grade", ["--scene", str(SCENE), "--config", CONFIG, "A_FILE"],
@@ -116,9 +116,7 @@ CLI_CASES = [
     _known("harness.bench", ["render", "--bogus"], ARGPARSE_USAGE),
     _known("harness.bench", ["bvh", "--bogus"], ARGPARSE_USAGE),
     ("scenes.make_scenes", ["nope"], "unknown scene(s) nope"),
-    _known("scenes.make_scenes", ["--out", "A_FILE", "point_lit"],
-           "an unwritable --out raises FileExistsError (an OSError, not a UserError) with "
-           "its traceback; reported to the lead"),
+    ("scenes.make_scenes", ["--out", "A_FILE", "point_lit"], "cannot write here"),
 ]
 
 
