@@ -52,7 +52,7 @@ def _report(tmp: Path, executor=None) -> tuple[dict, dict[str, bytes]]:
     from harness.report import generate
 
     out = tmp / "report"
-    generate([SCENE], PRESETS["ci"], out, cache=tmp / "cache", bench=False, configs=CONFIGS,
+    generate([SCENE], PRESETS["tiny"], out, cache=tmp / "cache", bench=False, configs=CONFIGS,
              executor=executor)
     pngs = {p.relative_to(out).as_posix(): p.read_bytes() for p in out.rglob("*.png")}
     return json.loads((out / "report.json").read_text()), pngs
@@ -211,7 +211,8 @@ def test_local_retry_once_then_report(tmp_path, workers, capsys):
     with ex.make_executor("local", workers=workers) as executor:
         done = {d.task.label: d for d in executor.map(tasks)}
     assert done.keys() == {t.label for t in tasks}
-    assert done["scene A / flaky"].value == "ok" and done["scene A / flaky"].tries == 2
+    flaky = done["scene A / flaky"]  # in flight during the crash too, with 2 workers
+    assert flaky.value == "ok" and (flaky.tries == 2 if workers == 1 else flaky.tries >= 2)
     broken = done["scene B / broken"]
     assert not broken.ok and broken.tries == 2 and "ValueError" in broken.error
     assert [d.task.label for d in executor.failures] == ["scene B / broken"]
