@@ -528,8 +528,9 @@ def test_missing_cosine_is_biased_and_located(real, tmp_path):
 
 @pytest.mark.slow
 def test_batch_cli_end_to_end(real, tmp_path, capsys):
-    """A manifest of correct, darker, one-bounce-short and hostile-named submissions through
-    the CLI: exit 1, verdicts in grades.json, and 50 submissions timed after set-up."""
+    """A manifest of correct (PNG and EXR), darker, and one-bounce-short hostile-named
+    submissions through the CLI: exit 1, verdicts in grades.json, the name escaped, and 50
+    submissions timed after set-up."""
     path = _lit_scene()
     group = real(path)
     cache = group.grader.reference.stats["cache_files"][0]
@@ -541,9 +542,13 @@ def test_batch_cli_end_to_end(real, tmp_path, capsys):
     write_png(subs / "dark.png", 0.97 * _ours(path, cfg, 8))
     write_png(subs / "<img src=x onerror=alert(1)>.png",
               _ours(path, cfg.with_(max_depth=cfg.max_depth - 1), 9))
+    from renderer.imageio import write_exr
+
+    write_exr(subs / "good.exr", _ours(path, cfg, 10).astype(np.float32))
     rows = ["file,scene,config,student", f"subs/good.png,{path},{CONFIG},a1",
             f"subs/dark.png,{path},{CONFIG},a2",
-            f"subs/<img src=x onerror=alert(1)>.png,{path},{CONFIG},a3"]
+            f"subs/<img src=x onerror=alert(1)>.png,{path},{CONFIG},a3",
+            f"subs/good.exr,{path},{CONFIG},a4"]
     (tmp_path / "m.csv").write_text("\n".join(rows) + "\n")
     out = tmp_path / "out"
     rc = run_cli(main, ["--manifest", str(tmp_path / "m.csv"), "--out", str(out),
@@ -551,8 +556,8 @@ def test_batch_cli_end_to_end(real, tmp_path, capsys):
     captured = capsys.readouterr()
     assert rc == 1, captured.err
     data = json.loads((out / "grades.json").read_text())
-    assert [s["grade"]["verdict"] for s in data["submissions"]] == ["consistent", "biased",
-                                                                   "biased"]
+    assert [s["grade"]["verdict"] for s in data["submissions"]] == [
+        "consistent", "biased", "biased", "consistent"]
     html = (out / "index.html").read_text()
     assert "<img src=x" not in html and "&lt;img src=x onerror=alert(1)&gt;" in html
     assert {p.name for p in tmp_path.iterdir()} == {"subs", "m.csv", "out"}
