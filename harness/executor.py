@@ -39,7 +39,7 @@ from renderer.errors import UserError
 KINDS = ("local", "dask")
 MAX_TRIES = 2  # a failed task is retried once
 ENV_SCHEDULER = "DASK_SCHEDULER_ADDRESS"
-CONNECT_TIMEOUT_S = 30
+CONNECT_TIMEOUT_S = 15
 
 
 @dataclass(frozen=True)
@@ -125,13 +125,15 @@ class Executor:
         self.close()
 
 
-def _pool_init(threads: int) -> None:
-    """Each pool process gets its share of the cores (numba reads the variable on import;
-    Mitsuba's pool is sized here), so N processes do not each start one thread per core."""
-    os.environ["NUMBA_NUM_THREADS"] = str(threads)
-    import drjit
+_THREADS: list[int] = []  # in a pool process: its share of the cores
 
-    drjit.set_thread_count(threads)
+
+def _pool_init(threads: int) -> None:
+    """Each pool process gets its share of the cores (numba reads the variable on import,
+    Mitsuba's pool is sized before its first render), so N processes do not each start one
+    thread per core."""
+    os.environ["NUMBA_NUM_THREADS"] = str(threads)
+    _THREADS.append(threads)
 
 
 class PoolExecutor(Executor):
@@ -329,6 +331,13 @@ def reference_task(export, seed: int, key: str, config, cache_dir: str) -> str:
     """One Mitsuba component into the reference cache; returns its key."""
     from harness.reference import render_component
 
+    if _THREADS:
+        import drjit
+
+        from harness.mitsuba import import_mitsuba
+
+        import_mitsuba()  # sets up Dr.Jit's LLVM first
+        drjit.set_thread_count(_THREADS[0])
     render_component(export, seed, key, config, Path(cache_dir))
     return key
 
