@@ -21,9 +21,10 @@ all.  The cases (see each docstring for the set-up and what is checked):
 - shadow_epsilon: self-intersection of shadow rays (acne) and light leaks against the ray
   offset ε, at scales 1e-3 … 1e3 and 10⁴ from the origin;
 - deep_paths: max depth 100 with and without Russian roulette, under Welch's test;
-- nan_inf: every bundled scene, light and hemisphere sampling, and a synthetic stress
-  scene of degenerate geometry and every material: NaN/Inf samples the estimator produced
-  (dropped and counted by the renderer) and non-finite pixels.
+- nan_inf: every bundled scene, light and hemisphere sampling, a synthetic stress scene
+  of degenerate geometry and every material, and the sliver on which Möller–Trumbore
+  returns a NaN hit: NaN/Inf samples the estimator produced (dropped and counted by the
+  renderer) and non-finite pixels.
 
 Every render is seeded; the same code and seeds give the same JSON.
 """
@@ -532,11 +533,21 @@ def stress_scene() -> tuple[Scene, Camera]:
     return scene, look_at((0, 1.5, 1.5), (0, 0, 0), 48, 36, 60.0)
 
 
+def subnormal_sliver() -> tuple[Scene, Camera]:
+    """The sliver hypothesis found (tests/test_properties.py SUBNORMAL_SLIVER): corners
+    (0,1,0), (5e-324,1,0), (1,0,0), seen along +z from z = −√2 through odd-sized pixels so
+    the centre ray is the one of the failing case.  Where Möller–Trumbore's 1/det
+    overflows, a NaN sample reaches the estimator (and must stop there)."""
+    tri = np.array([[[0.0, 1.0, 0.0], [5e-324, 1.0, 0.0], [1.0, 0.0, 0.0]]])
+    camera = look_at((0.0, 1.0, -1.4142135623730951), (0.0, 1.0, 0.0), 9, 9, 30.0)
+    return synthetic_scene(tri, [sun()]), camera
+
+
 def nan_inf(quick: bool) -> dict:
-    """Every bundled scene at -m 3, by light sampling and by hemisphere sampling, and the
-    stress scene at -m 6 (also -o 0 with roulette): samples the estimator produced as
-    NaN/Inf (the renderer drops and counts them) and non-finite output pixels (must be
-    none)."""
+    """Every bundled scene at -m 3, by light sampling and by hemisphere sampling, the
+    stress scene at -m 6 (also -o 0 with roulette) and the subnormal sliver: samples the
+    estimator produced as NaN/Inf (the renderer drops and counts them) and non-finite
+    output pixels (must be none)."""
     sz = sizes(quick)
     cfg = Config(spp=4, max_depth=3, width=sz.width, height=sz.height, seed=3)
     out = {}
@@ -551,6 +562,9 @@ def nan_inf(quick: bool) -> dict:
         label: _nan_stats(render(scene, c, camera=camera)) for label, c in
         (("light", deep), ("hemisphere", deep.with_(hemisphere=True)),
          ("-o 0, roulette 0.5", deep.with_(accumulate=False, roulette=0.5)))}
+    scene, camera = subnormal_sliver()
+    out["subnormal sliver (synthetic)"] = {"direct": _nan_stats(render(
+        scene, direct(camera.width, camera.height), camera=camera))}
     return {"config": str(cfg), "scenes": out}
 
 

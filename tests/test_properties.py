@@ -1,26 +1,28 @@
 """Property tests of ray–triangle, ray–sphere and the BVH (hypothesis).
 
-Every property is a plain `check_*` function of a kernel and a generated case that raises
-AssertionError naming the ray and the primitive (as exact float reprs) when it fails;
-the `@given` tests run it on the renderer's kernels, and the planted-bug tests run it on a
-broken copy (a sign error in Möller–Trumbore, the textbook sphere quadratic, a BVH that
-stops at the first hit) through `hypothesis.find`, which returns the shrunk, minimal
-failing case.
+Every property is a plain `check_*` function of a kernel and a generated case (one
+primitive, one ray) that raises AssertionError naming the ray and the primitive as exact
+float reprs; the `@given` tests run it on the renderer's kernels (hypothesis prints the
+shrunk failing case), and the planted-bug tests run it on a broken copy (a sign error in
+Möller–Trumbore, the textbook sphere quadratic, a BVH that stops at the first hit)
+through `hypothesis.find`, which returns the shrunk, minimal failing case.  Example
+counts come from the hypothesis profile (tests/hypothesis_profiles.py).
 
 References and tolerances.  The exact reference evaluates the same geometry in rational
 arithmetic (fractions.Fraction on the exact values of the float inputs; the sphere's
 square root in 60-digit decimal), so its answer is the true answer for those inputs.  A
-float64 kernel may differ from it only inside a band whose width follows the kernel's
-rounding error: ε = 2⁻⁵³ times C_EXACT times the problem's size L and its condition
-number κ (for a triangle κ = |e1||e2||d| / |det|, which grows for grazing rays and
-slivers; for a sphere the tangency band is C·ε·Λ·r with Λ = |o| + |c| + r, where the
-stable discriminant of Haines et al. keeps its accuracy; the textbook b² − 4ac needs
-C·ε·Λ² and so fails for small spheres seen from afar).  Outside the band hit/miss must
-agree and t must agree within the same error bound.  Mitsuba (llvm_ad_rgb) intersects in
-float32: the cases sent to it have float32 inputs, unit directions and tmin = 0
-(Mitsuba's rays have no tmin), and agreement is required outside a band of C_MITSUBA
-float32 ulps (ε = 2⁻²⁴), i.e. "except within a stated distance of an edge": C_MITSUBA·
-2⁻²⁴·κ·L for triangles, C_MITSUBA·2⁻²⁴·Λ² of r² − h² for spheres.
+float64 kernel may differ from it only inside a band that follows the kernel's rounding
+error: C_EXACT ulps (ε = 2⁻⁵³) times the problem's size and condition number.  Triangle:
+distance band C·ε·κ·L from the edges, L = |o − v0| + |e1| + |e2| and κ = |e1||e2||d| /
+|det|, which grows for grazing rays and slivers; t within the band over |d|.  Sphere:
+tangency band |r² − h²| ≤ C·ε·Λ·r with Λ = |o| + |c| + r, the accuracy the stable
+discriminant of Haines et al. keeps (the textbook b² − 4ac has C·ε·Λ² and fails for small
+spheres seen from afar); t within C·ε·Λ·(1 + r/√|r² − h²|)/|d|.  Outside the bands
+hit/miss must agree and t must agree within its bound.  Mitsuba (llvm_ad_rgb) intersects
+in float32, so the cases sent to it have float32 inputs, unit directions and tmin = 0
+(Mitsuba's rays have no tmin), sizes 1e-2…1e3 within 1e3 of the origin, and agreement is
+required outside a band of C_MITSUBA float32 ulps (ε = 2⁻²⁴): within C_MITSUBA·2⁻²⁴·κ·L of
+an edge of a triangle, and for spheres see `check_sphere_mitsuba`.
 """
 
 from __future__ import annotations
@@ -32,7 +34,7 @@ from fractions import Fraction
 
 import numpy as np
 import pytest
-from hypothesis import find, given, note, settings
+from hypothesis import example, find, given, note, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 from hypothesis_profiles import examples
@@ -304,6 +306,16 @@ def plane_distance(v, ray: Ray, t: float) -> float:
     return abs(_float(_dot(_sub(p, v0), n) / _dot(n, n))) * _norm(n)
 
 
+def barycentric_gap(v, ray: Ray, t: float, b1: float, b2: float) -> float:
+    """Exact distance between v0 + b1·e1 + b2·e2 (the returned weights, which shading
+    interpolates with) and o + t·d (the returned t)."""
+    v0, v1, v2 = (_frac(p) for p in v)
+    w1, w2 = Fraction(b1), Fraction(b2)
+    q = tuple(a + w1 * (b - a) + w2 * (c - a) for a, b, c in zip(v0, v1, v2, strict=True))
+    p = tuple(a + Fraction(t) * b for a, b in zip(_frac(ray.o), _frac(ray.d), strict=True))
+    return _norm(_sub(p, q))
+
+
 @dataclass(frozen=True)
 class ExactSphere:
     """The exact roots t0 ≤ t1 (empty when the line misses) and r² − h², h the distance
@@ -359,8 +371,9 @@ def _call_triangle(kernel, v, ray: Ray, tmin: float | None = None):
 
 def check_triangle(kernel, case: TriangleCase) -> None:
     """Against the exact reference: a hit has a finite t in [tmin, tmax], lies on the plane
-    and inside the triangle within the error band; outside the band hit/miss and t agree.
-    Rays parallel to the plane (det = 0 exactly) must only never give a non-finite t."""
+    and inside the triangle within the error band, and its barycentric weights locate the
+    same point; outside the band hit/miss and t agree.  Rays parallel to the plane
+    (det = 0 exactly) must only never give a non-finite t."""
     ray = case.ray
     hit, t, b1, b2 = _call_triangle(kernel, case.v, ray)
     ex = exact_triangle(case.v, ray)
@@ -376,6 +389,8 @@ def check_triangle(kernel, case: TriangleCase) -> None:
         pd = plane_distance(case.v, ray, t)
         assert pd <= C_EXACT * EPS64 * ex.size * ex.shape, f"hit {pd:.3g} off the plane: {what}"
         assert min(ex.edge_dist) >= -tol_d, f"hit outside the triangle: {what}"
+        gap = barycentric_gap(case.v, ray, t, b1, b2)
+        assert gap <= tol_d, f"barycentrics {gap:.3g} away from the hit point: {what}"
     inside = min(ex.edge_dist) > tol_d
     outside = min(ex.edge_dist) < -tol_d
     in_range = ray.tmin + tol_t < ex.t < ray.tmax - tol_t
@@ -646,7 +661,20 @@ def check_bvh(closest, soup: Soup) -> None:
 
 # ------------------------------------------------------------------ the properties
 
+# Failures hypothesis found, kept so every run replays them:
+# a sliver whose 1/det overflows: Möller–Trumbore's NaN barycentrics pass its range tests
+SUBNORMAL_SLIVER = TriangleCase(((0.0, 1.0, 0.0), (5e-324, 1.0, 0.0), (1.0, 0.0, 0.0)),
+                                Ray((0.0, 1.0, -1.4142135623730951), (0.0, 0.0, 1.0), 0.0,
+                                    math.inf))
+# SAH cost divided by the half-area of a node box that is a line segment
+SEGMENT_BOX_SOUP = Soup(np.array([[[0.0, 0.25, 0.25], [0.25, 0.25, 0.25], [0.25, 0.25, 0.25]],
+                                  [[0.25, 0.25, 0.25]] * 3]), np.zeros((0, 3)), np.zeros(0),
+                        np.array([[0.0, 0.25, 0.251]]), np.array([[0.0, 0.0, -1.0]]), 2,
+                        math.inf)
+
+
 @given(triangle_cases())
+@example(SUBNORMAL_SLIVER)
 @settings(max_examples=examples(4))
 def test_triangle_against_exact(case):
     note(repr(case))
@@ -676,6 +704,7 @@ def test_sphere_against_mitsuba(case):
 
 
 @given(soups())
+@example(SEGMENT_BOX_SOUP)
 @settings(max_examples=examples(2))
 def test_bvh_equals_brute_force(soup):
     note(repr(soup))
