@@ -58,8 +58,12 @@ SAH_BINS = 32
 SAH_TRAVERSAL_COST = 2.0
 METHODS = {"none": 0, "homework": 1, "sah": 2}
 # The slab test's far distance is scaled up by 1 + 2·γ₃ (Pharr, Jakob, Humphreys, PBRT 3e
-# §3.9.2) so that rounding never culls a box the ray really enters.
+# §3.9.2) so that rounding never culls a box the ray really enters.  Its entry distance
+# is scaled down by 64 ulps: a primitive's own t (Möller–Trumbore rounds differently) can
+# fall a few ulps short of its box's entry distance, most visibly for coplanar triangles
+# in a flat box, and an equal-t tie must still reach the smaller id in another box.
 _FAR_PAD = 1.0 + 2.0 * (3 * 2.0**-53) / (1 - 3 * 2.0**-53)
+_NEAR_PAD = 1.0 - 64 * 2.0**-53
 
 
 class Accel(NamedTuple):
@@ -241,8 +245,8 @@ def _choose_split(order, start, end, pmin, pmax, cent, cb, method, depth, max_le
                                               box_acc)
         if n <= max_leaf:  # a leaf is allowed: split only where SAH says it pays
             area = _half_area(cb[0], cb[1], cb[2], cb[3], cb[4], cb[5])
-            if axis < 0 or not SAH_TRAVERSAL_COST + cost / area < n:
-                return -1
+            if axis < 0 or not (area > 0.0 and SAH_TRAVERSAL_COST + cost / area < n):
+                return -1  # (a box without area, a line or a point, is never worth it)
         if axis >= 0:
             mid = _partition_bin(order, start, end, cent, axis, lo, scale, b)
     if mid in (start, end):
@@ -450,9 +454,10 @@ def _slab4(typingctx, nb, cur, nx, ny, nz, ox, oy, oz, ix, iy, iz, tmin, tmax):
     widened to double.  nx, ny, nz are the planes (0–5: lo x, y, z, hi x, y, z) the ray
     enters through.  Per lane this computes exactly what the scalar slab test would,
     including the NaN rule: a NaN slab distance (the ray in a slab's plane, 0·inf) loses
-    every comparison and so is ignored, which only makes the test conservative.
-    Returns (n_hit, stack offsets p0…p3, entry distances t0…t3): the hit children's
-    offsets 0…n_hit−1 sort them farthest first, the missed ones' are n_hit and above."""
+    every comparison and so is ignored, which only makes the test conservative; the
+    entry distance is padded by _NEAR_PAD.  Returns (n_hit, stack offsets p0…p3, entry
+    distances t0…t3): the hit children's offsets 0…n_hit−1 sort them farthest first,
+    the missed ones' are n_hit and above."""
     f64, i64 = types.float64, types.int64
     ret = types.Tuple((i64, i64, i64, i64, i64, f64, f64, f64, f64))
     sig = ret(nb, cur, nx, ny, nz, ox, oy, oz, ix, iy, iz, tmin, tmax)
@@ -493,6 +498,7 @@ def _slab4(typingctx, nb, cur, nx, ny, nz, ox, oy, oz, ix, iy, iz, tmin, tmax):
         tf = builder.fmul(tf, splat(ir.Constant(ir.DoubleType(), _FAR_PAD)))
         tmax_v = splat(args[12])
         tf = builder.select(builder.fcmp_ordered("<", tmax_v, tf), tmax_v, tf)
+        tn = builder.fmul(tn, splat(ir.Constant(ir.DoubleType(), _NEAR_PAD)))
         hit = builder.fcmp_ordered("<=", tn, tf)
         # stack offset of each lane: a hit child's is the number of hit children farther
         # than it (ties broken by lane), so the nearest ends on top; a missed child's is

@@ -40,7 +40,8 @@ def ray_triangle(data, k, ox, oy, oz, dx, dy, dz, tmin, tmax):
     """Möller–Trumbore against row k = (v0, e1, e2) of `data`.
 
     Returns (hit, t, b1, b2): b1, b2 are the barycentric weights of v1 and v2 (v0 gets
-    1 − b1 − b2).  Rays parallel to the plane (det == 0) miss; both faces are hit."""
+    1 − b1 − b2).  Rays parallel to the plane (det == 0) miss; both faces are hit.  Every
+    test is written so that NaN fails it: a hit always has finite t, b1, b2."""
     e1x, e1y, e1z = data[k, 3], data[k, 4], data[k, 5]
     e2x, e2y, e2z = data[k, 6], data[k, 7], data[k, 8]
     px = dy * e2z - dz * e2y
@@ -50,18 +51,20 @@ def ray_triangle(data, k, ox, oy, oz, dx, dy, dz, tmin, tmax):
     if det == 0.0:
         return False, math.inf, 0.0, 0.0
     inv = 1.0 / det
+    if not abs(inv) < math.inf:  # a sliver so thin that 1/det overflows: no hit
+        return False, math.inf, 0.0, 0.0
     tx, ty, tz = ox - data[k, 0], oy - data[k, 1], oz - data[k, 2]
     b1 = (tx * px + ty * py + tz * pz) * inv
-    if b1 < 0.0 or b1 > 1.0:
+    if not (b1 >= 0.0 and b1 <= 1.0):  # written so that NaN misses too
         return False, math.inf, 0.0, 0.0
     qx = ty * e1z - tz * e1y
     qy = tz * e1x - tx * e1z
     qz = tx * e1y - ty * e1x
     b2 = (dx * qx + dy * qy + dz * qz) * inv
-    if b2 < 0.0 or b1 + b2 > 1.0:
+    if not (b2 >= 0.0 and b1 + b2 <= 1.0):
         return False, math.inf, 0.0, 0.0
     t = (e2x * qx + e2y * qy + e2z * qz) * inv
-    if t < tmin or t > tmax:  # also rejects NaN
+    if not (t >= tmin and t <= tmax and t < math.inf):
         return False, math.inf, 0.0, 0.0
     return True, t, b1, b2
 

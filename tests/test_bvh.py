@@ -116,6 +116,24 @@ def test_coincident_centroids():
     assert counts.max() <= 2
 
 
+def test_degenerate_primitives():
+    """Points, segments and axis-aligned flat triangles (boxes without volume or area)
+    among ordinary ones; zero-radius spheres.  Nothing may crash and nothing may differ."""
+    rng = np.random.default_rng(8)
+    point = np.repeat(rng.random((20, 1, 3)), 3, axis=1)
+    seg = np.repeat(rng.random((20, 1, 3)), 3, axis=1)
+    seg[:, 1, 0] += 0.1
+    flat = rng.random((20, 3, 3))
+    flat[:, :, 2] = 0.5
+    normal = rng.random((40, 1, 3)) + 0.05 * rng.normal(size=(40, 3, 3))
+    tri = np.concatenate([point, seg, flat, normal])
+    scene = _scene(tri, rng.random((5, 3)), np.array([0.0, 0.0, 0.05, 0.1, 0.2]))
+    assert_matches_brute_force(scene, n_rays=20_000, trees=TREES + [("sah", 2)])
+    two = _scene(np.array([[[0.0, 0.25, 0.25], [0.25, 0.25, 0.25], [0.25, 0.25, 0.25]],
+                           [[0.25, 0.25, 0.25]] * 3]))
+    build_accel(two, "sah", 2)  # a node box that is a line: the SAH leaf test has no area
+
+
 def test_identical_triangles_tie_to_smallest_id():
     tri = np.array([[[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]] * 9)
     scene = _scene(tri)
