@@ -672,6 +672,16 @@ SEGMENT_BOX_SOUP = Soup(np.array([[[0.0, 0.25, 0.25], [0.25, 0.25, 0.25], [0.25,
                         np.array([[0.0, 0.25, 0.251]]), np.array([[0.0, 0.0, -1.0]]), 2,
                         math.inf)
 
+# two copies of a sliver hit exactly at its corner, the corner of its box: the box test's
+# rounding culls the second leaf at the tie, so the larger id wins (brute force: the smaller)
+_B = [[0.0, 87.5, 87.5], [87.5, 87.5, 87.5], [0.08750000000000001, 87.58749999999999,
+                                              87.58749999999999]]
+TIE_AT_BOX_CORNER_SOUP = Soup(np.array([_B, _B]), np.zeros((0, 3)), np.zeros(0),
+                              np.array([[88.07735026918962, 88.07735026918962,
+                                         88.07835026918963]]),
+                              np.array([[-0.5770169360782886, -0.5770169360782886,
+                                         -0.5780163587284087]]), 1, math.inf)
+
 
 @given(triangle_cases())
 @example(SUBNORMAL_SLIVER)
@@ -705,6 +715,7 @@ def test_sphere_against_mitsuba(case):
 
 @given(soups())
 @example(SEGMENT_BOX_SOUP)
+@example(TIE_AT_BOX_CORNER_SOUP)
 @settings(max_examples=examples(2))
 def test_bvh_equals_brute_force(soup):
     note(repr(soup))
