@@ -13,6 +13,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import matplotlib
+import matplotlib.ticker
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
@@ -89,8 +90,12 @@ def convergence(path: str | os.PathLike, series: Sequence[Series], *,
         ax.set_ylabel(ylabel)
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(loc="best")
+    if first is not None:  # the spp axis is labelled at the rendered counts, nothing else
+        ax_spp.set_xscale("log", base=2)
+        ax_spp.set_xticks(list(first.spp), [str(int(n)) for n in first.spp])
+        ax_spp.xaxis.set_minor_locator(matplotlib.ticker.NullLocator())
     ax_spp.set_title("error against samples")
-    ax_time.set_title("error against time (equal-time comparison)")
+    ax_time.set_title("error against time")
     _save(fig, path)
     return slopes
 

@@ -308,7 +308,7 @@ def select_configs(work: SceneWork, names: list[str] | None) -> SceneWork:
 
 def generate(paths: list[Path], preset: Preset, out: Path, *, cache: Path = DEFAULT_CACHE,
              command: str = "", bench: bool = True, configs: list[str] | None = None,
-             executor: Executor | None = None) -> dict:
+             executor: Executor | None = None, stability: bool = True) -> dict:
     """Render, compare and write the whole report to `out`; returns report.json's dict.
     configs: only these planned configs; executor: where the renders run (the caches are
     filled through it first when it is parallel, see harness.executor)."""
@@ -359,7 +359,7 @@ def generate(paths: list[Path], preset: Preset, out: Path, *, cache: Path = DEFA
             "columns": cols,
             "scenes": scenes,
             "bench": run_bench(runs, preset, ctx.outputs) if bench else None,
-            "stability": stability_summary(scenes),
+            "stability": stability_summary(scenes, preset, ctx.outputs, stability),
             "environment": environment(),
         }
         report["summary"] = {
@@ -393,15 +393,17 @@ def environment() -> dict:
 
 
 BENCH_COLUMNS = ("scene", "primitives", "method", "build ms", "nodes", "depth",
-                 "primary M rays/s", "random M rays/s", "tests / ray", "speed-up over none",
-                 "÷ Mitsuba (random)")
+                 "primary M rays/s", "random M rays/s", "tests / ray", "× brute force",
+                 "÷ Mitsuba")
+BENCH_SCENES = 4  # the largest scenes of at least BENCH_MIN_PRIMS, plus the smallest one
+BENCH_MIN_PRIMS = 1000
 
 
 def bench_params(preset: Preset) -> dict:
     """The BVH bench's size: the bench's own defaults for --full, a fraction otherwise."""
     if preset.name == "full":
         return {"n_rays": 2_000_000, "brute_budget": 3e8, "repeat": 3}
-    return {"n_rays": 200_000, "brute_budget": 3e7, "repeat": 1}
+    return {"n_rays": 200_000, "brute_budget": 1.2e8, "repeat": 1}
 
 
 def bench_rows(results: list[dict]) -> list[list[str]]:
@@ -422,10 +424,20 @@ def bench_rows(results: list[dict]) -> list[list[str]]:
         for method, why in res["skipped"].items():
             rows.append([res["scene"], prims, method, f"skipped: {why}"])
         if mit:
-            rows.append([res["scene"], prims, f"Mitsuba ({mit['variant']}, Embree)",
+            rows.append([res["scene"], prims, "Mitsuba",
                          "", "", "", _fmt(mit["primary_preliminary_mrays"], ".2f"),
                          _fmt(mit["random_preliminary_mrays"], ".2f"), "", "", "1×"])
     return rows
+
+
+def bench_scenes(runs: list[SceneRun]) -> list[SceneRun]:
+    """The scenes a BVH matters on (the largest few), and the smallest for contrast."""
+    def prims(r: SceneRun) -> int:
+        return r.scene.n_triangles + r.scene.n_spheres
+
+    ordered = sorted(runs, key=prims, reverse=True)
+    big = [r for r in ordered if prims(r) >= BENCH_MIN_PRIMS][:BENCH_SCENES]
+    return big + [r for r in ordered[-1:] if r not in big]
 
 
 def run_bench(runs: list[SceneRun], preset: Preset, outputs: OutputCache) -> dict:
@@ -436,8 +448,10 @@ def run_bench(runs: list[SceneRun], preset: Preset, outputs: OutputCache) -> dic
     from harness.render_cache import scene_digest
 
     params = bench_params(preset)
+    runs = bench_scenes(runs)
     key = outputs.key({"item": "bench", **params,
-                       "scenes": [[r.name, scene_digest(r.scene)] for r in runs]})
+                       "scenes": [[r.name, scene_digest(r.scene)] for r in runs]},
+                      code="harness.bench_bvh")
     cached = outputs.load(key, Path("."))  # a bench entry has no files
     if cached is not None:
         return {**cached, "cache": "hit"}
@@ -452,16 +466,25 @@ def run_bench(runs: list[SceneRun], preset: Preset, outputs: OutputCache) -> dic
                    f"directions) and 480×360 primary rays per scene; best of "
                    f"{params['repeat']} after a warm-up; wall-clock rates on all threads. "
                    "Brute force runs on fewer rays where it would be slow, and is skipped "
-                   "where even 1,000 rays would be."}
+                   "where even 1,000 rays would be. Mitsuba: ray_intersect_preliminary "
+                   f"({results[0]['mitsuba']['variant'] if results else ''}, Embree). "
+                   f"Scenes: the {BENCH_SCENES} largest with at least {BENCH_MIN_PRIMS:,} "
+                   "primitives and the smallest."}
     outputs.store(key, out, [], Path("."))
     return {**out, "cache": "miss"}
 
 
-def stability_summary(scenes: list[dict]) -> dict:
-    """NaN/Inf samples dropped per scene (from every config's stats)."""
+def stability_summary(scenes: list[dict], preset: Preset, outputs: OutputCache,
+                      run_cases: bool) -> dict:
+    """NaN/Inf samples dropped per scene over every config of this report, and the stiff
+    and extreme cases of harness.stability (unless left out)."""
+    from harness import report_stability
+
     per_scene = {s["name"]: sum(int(c.get("ours", {}).get("nan_count", 0))
                                 for c in s["configs"]) for s in scenes}
-    return {"nan_inf_samples": per_scene}
+    cases = report_stability.stability(preset, outputs) if run_cases else None
+    tables, notes = report_stability.tables(cases)
+    return {"nan_inf_samples": per_scene, "cases": cases, "tables": tables, "notes": notes}
 
 
 # -- CLI -----------------------------------------------------------------------------------
@@ -483,6 +506,8 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
                     help="cache root (ours/ and reference/ below it; default .cache)")
     ap.add_argument("--no-bench", dest="bench", action="store_false",
                     help="leave out Part 2's BVH benchmark")
+    ap.add_argument("--no-stability", dest="stability", action="store_false",
+                    help="leave out harness.stability's stiff and extreme cases")
     ap.add_argument("--configs", nargs="+", metavar="NAME",
                     help="only these planned configs (e.g. direct_light depth_5)")
     add_executor_arguments(ap)
@@ -496,6 +521,7 @@ def main(argv: list[str]) -> int:
     out = args.out or default_out(preset, args.scenes)
     with from_args(args) as executor:
         report = generate(paths, preset, out, cache=args.cache, bench=args.bench,
+                          stability=args.stability,
                           configs=args.configs, executor=executor,
                           command=" ".join(["python -m harness.report", *argv]))
     s = report["summary"]

@@ -4,33 +4,85 @@ A config's comparison, its error and p-value maps and its PNGs are a determinist
 function of the two renders and the preset; so is a convergence plot.  Re-deriving them
 costs more than the renders' cache lookups (FLIP, SSIM, three matplotlib figures per
 config), so a warm run copies them instead.  An entry is keyed by the item's own inputs
-(scene and camera digests, config key, preset, α) together with a digest of the renderer's
-and the harness's sources and Mitsuba's version and variant: any code change re-derives
-every item.  Entries are written file by file through renderer.fsutil, record last, with a
-sha256 per file; a damaged entry is a miss.
+(scene and camera digests, config key, preset, α), Mitsuba's version and variant, and a
+digest of the sources of the code that makes it: the module that builds the item and
+every first-party module it imports, transitively (found by reading their import
+statements, lazy ones included).  A change to any of them re-derives the item; an edit to
+an unrelated module (the grader, say) does not.  Entries are written file by file through
+renderer.fsutil, record last, with a sha256 per file; a damaged entry is a miss.
 """
 
 from __future__ import annotations
 
+import ast
+import functools
 import hashlib
 import json
 from pathlib import Path
 
-import harness
-import renderer
 from renderer import fsutil
 
 CACHE_FORMAT = 1
+FIRST_PARTY = ("renderer", "harness", "scenes")
+ROOT = Path(__file__).resolve().parents[1]
 
 
-def code_digest() -> str:
-    """sha256 over the Python sources and templates of the renderer and harness packages."""
+def _source(name: str) -> Path | None:
+    """The source file of first-party module `name` (a file below the project root, found
+    without importing anything), or None if it names no module."""
+    parts = name.split(".")
+    if parts[0] not in FIRST_PARTY:
+        return None
+    base = ROOT.joinpath(*parts)
+    for path in (base.with_suffix(".py"), base / "__init__.py"):
+        if path.is_file():
+            return path
+    return None
+
+
+def _imported(name: str, path: Path) -> set[str]:
+    """Every module name an import statement anywhere in the file could refer to."""
+    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    out: set[str] = set()
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Import):
+            out.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                parts = package.split(".")
+                parts = parts[: len(parts) - node.level + 1]
+                base = ".".join([*parts, base] if base else parts)
+            out.add(base)
+            out.update(f"{base}.{alias.name}" for alias in node.names)
+    return {n for n in out if n}
+
+
+def code_closure(root: str) -> dict[str, Path]:
+    """Module `root` and every first-party module it imports, transitively (parent
+    packages included): {module name: source file}."""
+    seen: dict[str, Path] = {}
+    todo = [root]
+    while todo:
+        name = todo.pop()
+        if name in seen:
+            continue
+        path = _source(name)
+        if path is None:
+            continue
+        seen[name] = path
+        todo += _imported(name, path)
+        todo += [name.rpartition(".")[0]] if "." in name else []
+    return seen
+
+
+@functools.cache
+def code_digest(root: str) -> str:
+    """sha256 over the sources of `code_closure(root)`."""
     h = hashlib.sha256(b"report-code")
-    for pkg in (renderer, harness):
-        root = Path(pkg.__file__).resolve().parent
-        for path in sorted(p for p in root.rglob("*") if p.suffix in (".py", ".j2", ".css")):
-            h.update(str(path.relative_to(root.parent)).encode())
-            h.update(path.read_bytes())
+    for name, path in sorted(code_closure(root).items()):
+        h.update(name.encode())
+        h.update(path.read_bytes())
     return h.hexdigest()
 
 
@@ -45,15 +97,16 @@ def _sha(data: bytes) -> str:
 
 
 class OutputCache:
-    """load/store item records with their files; folder None disables it."""
+    """load/store item records with their files; folder None disables it.  salt: what
+    every key depends on besides code and payload (Mitsuba's version and variant)."""
 
     def __init__(self, folder: str | Path | None, salt: dict):
         self.folder = Path(folder) if folder is not None else None
-        self._salt = json.dumps({"format": CACHE_FORMAT, "code": code_digest(), **salt},
-                                sort_keys=True)
+        self._salt = json.dumps({"format": CACHE_FORMAT, **salt}, sort_keys=True)
 
-    def key(self, payload: dict) -> str:
-        text = json.dumps(payload, sort_keys=True) + self._salt
+    def key(self, payload: dict, code: str = "harness.report_scene") -> str:
+        """The key of an item made by module `code` from `payload`."""
+        text = json.dumps(payload, sort_keys=True) + self._salt + code_digest(code)
         return _sha(text.encode())
 
     def _dir(self, key: str) -> Path:
