@@ -189,9 +189,9 @@ def bench_scene(name: str, scene: Scene, *, n_rays: int, brute_budget: float, re
                     f"all {n_rays:,} rays: {n_rays * n_prim:.2g})")
                 continue
             sub = (rays[0][:m], rays[1][:m])
-            mp = min(len(po), m)
-            res["methods"].append(bench_ours(scene, method, (po[:mp], pd[:mp], *primary[2:]),
-                                             sub, 1))
+            step = -(-len(po) // m)  # every step-th pixel: rows spread over the image
+            res["methods"].append(bench_ours(scene, method,
+                                             (po[::step], pd[::step], *primary[2:]), sub, 1))
         else:
             res["methods"].append(bench_ours(scene, method, primary, rays, repeat))
     if mitsuba:
