@@ -23,8 +23,8 @@ all.  The cases (see each docstring for the set-up and what is checked):
 - deep_paths: max depth 100 with and without Russian roulette, under Welch's test;
 - nan_inf: every bundled scene, light and hemisphere sampling, a synthetic stress scene
   of degenerate geometry and every material, and the sliver on which Möller–Trumbore
-  returns a NaN hit: NaN/Inf samples the estimator produced (dropped and counted by the
-  renderer) and non-finite pixels.
+  once returned NaN hits: NaN/Inf samples the estimator produced (dropped and counted by
+  the renderer) and non-finite pixels.
 
 Every render is seeded; the same code and seeds give the same JSON.
 """
@@ -537,7 +537,8 @@ def subnormal_sliver() -> tuple[Scene, Camera]:
     """The sliver hypothesis found (tests/test_properties.py SUBNORMAL_SLIVER): corners
     (0,1,0), (5e-324,1,0), (1,0,0), seen along +z from z = −√2 through odd-sized pixels so
     the centre ray is the one of the failing case.  Where Möller–Trumbore's 1/det
-    overflows, a NaN sample reaches the estimator (and must stop there)."""
+    overflowed it reported NaN hits (5 NaN samples in this image, dropped by the
+    renderer, before renderer.intersect refused them): a regression probe."""
     tri = np.array([[[0.0, 1.0, 0.0], [5e-324, 1.0, 0.0], [1.0, 0.0, 0.0]]])
     camera = look_at((0.0, 1.0, -1.4142135623730951), (0.0, 1.0, 0.0), 9, 9, 30.0)
     return synthetic_scene(tri, [sun()]), camera

@@ -17,6 +17,7 @@ promotion (a bare literal would promote).
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -46,7 +47,8 @@ def edge_rows_f32(vertices: np.ndarray) -> np.ndarray:
 @njit(cache=True, inline="always")
 def ray_triangle_mt(data, k, ox, oy, oz, dx, dy, dz, tmin, tmax, one):
     """Möller–Trumbore on row k = (v0, e1, e2), in the dtype of `one`: the same expression
-    as renderer.intersect.ray_triangle (bit-identical in float64).  (hit, t, b1, b2)."""
+    and tests as renderer.intersect.ray_triangle (bit-identical in float64).
+    (hit, t, b1, b2); NaN fails every test."""
     zero = one - one
     e1x, e1y, e1z = data[k, 3], data[k, 4], data[k, 5]
     e2x, e2y, e2z = data[k, 6], data[k, 7], data[k, 8]
@@ -57,18 +59,20 @@ def ray_triangle_mt(data, k, ox, oy, oz, dx, dy, dz, tmin, tmax, one):
     if det == zero:
         return False, zero, zero, zero
     inv = one / det
+    if not abs(inv) < math.inf:  # 1/det overflowed: a sliver, no hit
+        return False, zero, zero, zero
     tx, ty, tz = ox - data[k, 0], oy - data[k, 1], oz - data[k, 2]
     b1 = (tx * px + ty * py + tz * pz) * inv
-    if b1 < zero or b1 > one:
+    if not (b1 >= zero and b1 <= one):
         return False, zero, zero, zero
     qx = ty * e1z - tz * e1y
     qy = tz * e1x - tx * e1z
     qz = tx * e1y - ty * e1x
     b2 = (dx * qx + dy * qy + dz * qz) * inv
-    if b2 < zero or b1 + b2 > one:
+    if not (b2 >= zero and b1 + b2 <= one):
         return False, zero, zero, zero
     t = (e2x * qx + e2y * qy + e2z * qz) * inv
-    if not (tmin <= t <= tmax):
+    if not (t >= tmin and t <= tmax and t < math.inf):
         return False, zero, zero, zero
     return True, t, b1, b2
 
@@ -119,7 +123,7 @@ def ray_triangle_watertight(data, k, ox, oy, oz, dx, dy, dz, tmin, tmax, one):
     tt = u * (sz * av[kz]) + v * (sz * bv[kz]) + w * (sz * cv[kz])
     inv = one / det
     t = tt * inv
-    if not (tmin <= t <= tmax):
+    if not (t >= tmin and t <= tmax and t < math.inf):  # NaN fails too
         return False, zero, zero, zero
     return True, t, v * inv, w * inv
 

@@ -111,15 +111,14 @@ def test_fireflies_concentrate_in_the_hemisphere_sampled_tiny_light(results):
     assert all(row["nan_samples"] == 0 for row in _rows(r))
 
 
-def test_no_nan_or_inf_on_any_bundled_scene(results):
+def test_no_nan_or_inf_on_any_bundled_or_stress_scene(results):
     r = results("nan_inf")["scenes"]
     assert {"cornell_empty", "cornell_spheres", "point_lit", "sun_lit", "stiff_tiny_light",
             "cornell_blob"} <= set(r)
     for scene, rows in r.items():
         for label, row in rows.items():
             assert row["nonfinite_pixels"] == 0, (scene, label)
-            if "sliver" not in scene:  # its NaN hits are reported (renderer.intersect)
-                assert row["nan_samples"] == 0, (scene, label)
+            assert row["nan_samples"] == 0, (scene, label)
 
 
 def test_top_share():
