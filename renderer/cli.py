@@ -68,7 +68,9 @@ def _raise_terminated(signum, frame):
 
 def _one_line_warning(prog: str):
     def show(message, category, filename, lineno, file=None, line=None):
-        print(f"{prog}: warning: {message}", file=file or sys.stderr)
+        # warn_explicit(filename=<input file>) names the input; a .py location is noise
+        where = "" if str(filename).endswith(".py") else f"{filename}: "
+        print(f"{prog}: warning: {where}{message}", file=file or sys.stderr)
     return show
 
 

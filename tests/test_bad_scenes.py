@@ -281,12 +281,13 @@ def test_dubious_scene_loads_with_one_warning(tmp_path, name):
 
 
 def test_warning_is_one_stderr_line_and_exit_0(tmp_path):
-    """`python -m renderer.collada dubious.dae`: the summary, and one line naming the file."""
+    """`python -m renderer.collada dubious.dae`: the summary, and one warning line naming the
+    file."""
     path = write(tmp_path, WARN["no light"][0], "dark.dae")
     proc = subprocess.run([sys.executable, "-m", "renderer.collada", str(path)], cwd=ROOT,
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0 and proc.stdout.startswith(str(path))
-    assert proc.stderr.splitlines() == [f"{path}:0: SceneWarning: has no lights the CS184 "
+    assert proc.stderr.splitlines() == [f"renderer.collada: warning: {path}: has no lights the CS184 "
                                         "binary renders (spot lights are dropped, emissive "
                                         "meshes emit nothing): the image is black"]
 

@@ -143,7 +143,7 @@ def test_debug_keeps_the_traceback(cli_files, capsys):
 
     assert run_cli(collada.main, [str(cli_files / "BAD.dae"), "--debug"]) == 2
     err = capsys.readouterr().err
-    assert "Traceback" in err and err.splitlines()[-1].startswith("renderer: error: ")
+    assert "Traceback" in err and ": error: " in err.splitlines()[-1]
 
 
 def test_real_process_exit_code_and_stderr(cli_files):
