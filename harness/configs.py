@@ -60,7 +60,8 @@ class Plan:
 
 # Config-name prefixes → the left-out family that covers them.
 FAMILY_OF_PREFIX = (("light_samples_", "light_sample_sweep"), ("depth_", "multi_bounce_sweep"),
-                    ("bounce_", "multi_bounce_sweep"), ("adaptive", "adaptive"))
+                    ("bounce_", "multi_bounce_sweep"), ("adaptive", "adaptive"),
+                    ("direct_hemisphere", "hemisphere_power"))
 
 
 @dataclass(frozen=True)
@@ -138,6 +139,22 @@ def has_interreflection(scene: Scene, samples: int = 4096, seed: int = 1) -> boo
     return bool(reflects[prim_mat[prim[prim >= 0]]].any())
 
 
+def hemisphere_hits_per_pixel(scene: Scene, spp: int) -> float:
+    """Expected uniform-hemisphere rays per pixel that hit an area light, at spp samples
+    and one ray per light per sample: Σ A/(2π d²) over the lights, d the distance from
+    the centre of the objects' bounding box (a typical receiver) to the light."""
+    lo, hi = scene.bbox()
+    centre = (lo + hi) / 2
+    lights = scene.lights
+    area = np.flatnonzero(lights.kind == LIGHT_AREA)
+    p = 0.0
+    for i in area:
+        a = np.linalg.norm(lights.dim_x[i]) * np.linalg.norm(lights.dim_y[i])
+        d2 = max(float(np.sum((lights.position[i] - centre) ** 2)), a)
+        p += a / (2 * np.pi * d2)
+    return spp * len(area) * p
+
+
 def plan(scene: Scene, base: Config | None = None) -> Plan:
     """The configs a write-up of this scene needs, and why any family is left out.
 
@@ -164,8 +181,16 @@ def plan(scene: Scene, base: Config | None = None) -> Plan:
             "no area light or emissive surface: the zero-bounce image is black; it is "
             "shown once")
     add("direct_light", "3", "Direct lighting, light sampling (-m 1)", max_depth=1)
-    add("direct_hemisphere", "3", "Direct lighting, uniform hemisphere (-H -m 1)",
-        max_depth=1, hemisphere=True)
+    hits = hemisphere_hits_per_pixel(scene, base.spp)
+    if has_area and hits < 1.0:
+        out.left_out["hemisphere_power"] = (
+            f"the area lights are too small to be found by uniform hemisphere sampling at "
+            f"{base.spp} spp (about {hits:.2g} hits per pixel): most pixels would never see "
+            f"a light, so the image is noise of unknown variance and no test can judge it; "
+            f"light sampling is shown instead")
+    else:
+        add("direct_hemisphere", "3", "Direct lighting, uniform hemisphere (-H -m 1)",
+            max_depth=1, hemisphere=True)
     if only_delta:
         out.left_out["hemisphere_sweep"] = (
             "only delta lights (point/directional): uniform hemisphere sampling can never "

@@ -84,3 +84,12 @@ def test_plan_of_an_area_lit_box_has_every_family():
 def test_interreflection_probe():
     assert not has_interreflection(scene_with(quad(), [POINT]))
     assert has_interreflection(scene_with(np.concatenate([quad(0.0), quad(1.0)]), [POINT]))
+
+
+def test_plan_leaves_out_hemisphere_sampling_of_a_tiny_light():
+    box = np.concatenate([quad(0.0), quad(1.0)[:, ::-1]])
+    tiny = {**AREA, "dim_x": (0.01, 0, 0), "dim_y": (0, 0.01, 0)}
+    p = plan(scene_with(box, [tiny]), Config(spp=64))
+    assert "direct_hemisphere" not in p.names()
+    assert "hits per pixel" in p.why_not("direct_hemisphere")
+    assert "direct_hemisphere" in plan(scene_with(box, [AREA]), Config(spp=64)).names()
