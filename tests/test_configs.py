@@ -74,7 +74,7 @@ def test_plan_leaves_out_what_a_lone_point_lit_plane_does_not_need():
 
 def test_plan_of_an_area_lit_box_has_every_family():
     box = np.concatenate([quad(0.0), quad(1.0)[:, ::-1]])  # two facing planes
-    p = plan(scene_with(box, [AREA]))
+    p = plan(scene_with(box, [AREA]), Config(spp=64))
     for name in ("zero_bounce", "direct_light", "direct_hemisphere", "light_samples_64",
                  "depth_5", "bounce_3", "depth_100_rr", "adaptive"):
         assert name in p.names()
