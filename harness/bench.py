@@ -1,10 +1,12 @@
-"""Benchmarks: `python -m harness.bench {bvh,render,all} [ARGS…]`.
+"""Benchmarks: `python -m harness.bench {bvh,render,executor,all} [ARGS…]`.
 
     python -m harness.bench bvh [SCENES…] [--json PATH]   BVH build and ray throughput
                                                            (harness.bench_bvh)
     python -m harness.bench render [SCENE] [--json PATH]  whole renders, ours vs Mitsuba
                                                            (harness.bench_render)
-    python -m harness.bench all                            both, with their defaults
+    python -m harness.bench executor [--workers N …]      the quick report on 1 and N
+                                                           local worker processes
+    python -m harness.bench all                            bvh and render, with defaults
 
 Each subcommand's module is imported only when it runs, so one benchmark never pays for
 the other's imports.
@@ -17,7 +19,8 @@ import sys
 from renderer.cli import run_cli
 from renderer.errors import UserError
 
-USAGE = "usage: python -m harness.bench {bvh,render,all} [ARGS...]  (-h after one for help)"
+USAGE = ("usage: python -m harness.bench {bvh,render,executor,all} [ARGS...]  "
+         "(-h after one for help)")
 
 
 def _bvh(argv: list[str]) -> int:
@@ -39,7 +42,13 @@ def _all(argv: list[str]) -> int:
     return max(_bvh([]), _render([]))
 
 
-COMMANDS = {"bvh": _bvh, "render": _render, "all": _all}
+def _executor(argv: list[str]) -> int:
+    from harness import bench_executor
+
+    return bench_executor.main(argv)
+
+
+COMMANDS = {"bvh": _bvh, "render": _render, "executor": _executor, "all": _all}
 
 
 def main(argv: list[str]) -> int:
