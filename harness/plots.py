@@ -55,6 +55,14 @@ def _figure(width: float, height: float, ncols: int = 1) -> tuple[Figure, list]:
     return fig, axes
 
 
+def _plain_log(axis) -> None:
+    """Log-axis tick labels as plain text ("0.005", "1e-05"): matplotlib's default
+    mathtext labels cost seconds per figure in the SVG backend."""
+    axis.set_major_formatter(matplotlib.ticker.LogFormatter(labelOnlyBase=False))
+    axis.set_minor_formatter(matplotlib.ticker.LogFormatter(labelOnlyBase=False,
+                                                            minor_thresholds=(1, 0.4)))
+
+
 def _save(fig: Figure, path: str | os.PathLike) -> None:
     with matplotlib.rc_context(FONT), atomic_path(path) as tmp:
         fig.savefig(tmp, format="svg", metadata={"Date": None})
@@ -78,6 +86,13 @@ def convergence(path: str | os.PathLike, series: Sequence[Series], *,
         ax_spp.plot(s.spp, y, "o-", color=s.color, label=f"{s.label} (slope {slope:+.2f})")
         ax_time.plot(_positive(s.seconds), y, "o-", color=s.color, label=s.label)
     first = next((s for s in series if np.isfinite(_positive(s.error)).any()), None)
+    if first is None:  # a black image: every error is 0, nothing to put on log axes
+        for ax in (ax_spp, ax_time):
+            ax.text(0.5, 0.5, "every error is 0\n(the image is black)", ha="center",
+                    va="center", transform=ax.transAxes)
+            ax.set_axis_off()
+        _save(fig, path)
+        return slopes
     if first is not None:
         x = np.asarray(first.spp, float)
         y0 = _positive(first.error)
@@ -86,6 +101,8 @@ def convergence(path: str | os.PathLike, series: Sequence[Series], *,
     for ax, xlabel in ((ax_spp, "samples per pixel"), (ax_time, "render seconds")):
         ax.set_xscale("log")
         ax.set_yscale("log")
+        _plain_log(ax.xaxis)
+        _plain_log(ax.yaxis)
         ax.set_xlabel(xlabel)
         ax.set_ylabel(ylabel)
         ax.grid(True, which="both", alpha=0.3)
@@ -102,11 +119,14 @@ def convergence(path: str | os.PathLike, series: Sequence[Series], *,
 
 def light_samples(path: str | os.PathLike, counts: Sequence[int], error: Sequence[float],
                   seconds: Sequence[float]) -> None:
-    """Error and render time against samples per area light (-l), on log axes."""
+    """Error and render time against samples per area light (-l, on a log axis); the
+    error on a linear axis, since it often changes by less than a decade."""
     fig, (ax,) = _figure(4.8, 3.2)
     ax.plot(counts, _positive(error), "o-", color=COLORS["ours"], label="relMSE")
     ax.set_xscale("log", base=2)
-    ax.set_yscale("log")
+    ax.set_xticks(list(counts), [str(int(n)) for n in counts])
+    ax.xaxis.set_minor_locator(matplotlib.ticker.NullLocator())
+    ax.yaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(lambda v, _: f"{v:.3g}"))
     ax.set_xlabel("samples per area light (-l)")
     ax.set_ylabel("relMSE against Mitsuba", color=COLORS["ours"])
     ax.grid(True, which="both", alpha=0.3)

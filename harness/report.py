@@ -144,9 +144,13 @@ def _post_seconds(preset: Preset) -> float:
     return time.perf_counter() - t0
 
 
-def estimate(works: list[SceneWork], ctx: Context) -> dict:
+def estimate(works: list[SceneWork], ctx: Context, *, bench: bool = True,
+             stability: bool = True) -> dict:
     """Seconds the run will take: renders not in a cache, priced by the model of
-    harness.report_estimate, plus the post-processing of every comparison to make."""
+    harness.report_estimate, the post-processing of every comparison to make, and the
+    bench and stability cases unless cached (a typical figure each, not measured)."""
+    from harness.report_stability import stability_key
+
     ours_s = mits_s = 0.0
     n_ours = n_refs = 0
     mitsuba_cost = None
@@ -170,9 +174,17 @@ def estimate(works: list[SceneWork], ctx: Context) -> dict:
         n_refs += len(refs_missing)
     todo = sum(i.compares for w in works for i in w.items if not ctx.outputs.has(i.key))
     post = _post_seconds(ctx.preset) * todo if todo else 0.0
-    model = ours_s + mits_s + post
+    full = ctx.preset.name == "full"
+    extra = 0.0
+    bench_runs = bench_scenes([w.run for w in works])
+    if bench and not ctx.outputs.has(bench_key(bench_runs, ctx.preset, ctx.outputs)):
+        extra += est.BENCH_SCENE_SECONDS[full] * len(bench_runs)
+    if stability and not ctx.outputs.has(stability_key(ctx.preset, ctx.outputs)):
+        extra += est.STABILITY_SECONDS[full]
+    model = ours_s + mits_s + post + extra
     return {"seconds": model * est.MARGIN, "ours_seconds": ours_s, "mitsuba_seconds": mits_s,
-            "post_seconds": post, "ours_renders": n_ours, "mitsuba_renders": n_refs}
+            "post_seconds": post, "bench_stability_seconds": extra,
+            "ours_renders": n_ours, "mitsuba_renders": n_refs}
 
 
 # -- output --------------------------------------------------------------------------------
@@ -194,6 +206,13 @@ def _fmt(value, spec: str = ".3g", missing: str = "—") -> str:
     return format(value, spec)
 
 
+def _pct(value, spec: str = ".1f", missing: str = "—") -> str:
+    """A fraction as a percentage number (no % sign); missing for None/NaN."""
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return missing
+    return format(100.0 * value, spec)
+
+
 def short_name(name: str) -> str:
     """A config's column label in the overview table."""
     fixed = {"zero_bounce": "m 0", "direct_light": "direct", "direct_hemisphere": "hemisphere",
@@ -213,6 +232,7 @@ def render_html(report: dict) -> str:
                              undefined=jinja2.StrictUndefined, trim_blocks=True,
                              lstrip_blocks=True)
     env.filters["fmt"] = _fmt
+    env.filters["pct"] = _pct
     env.filters["duration"] = est.format_seconds
     env.filters["short"] = short_name
     by = {s["slug"]: {c["name"]: c for c in s["configs"]} for s in report["scenes"]}
@@ -332,7 +352,7 @@ def generate(paths: list[Path], preset: Preset, out: Path, *, cache: Path = DEFA
         taken: set[str] = set()
         works = [select_configs(scene_work(ctx, r, slugify(r.name, taken)), configs)
                  for r in runs]
-        guess = estimate(works, ctx)
+        guess = estimate(works, ctx, bench=bench, stability=stability)
         print(f"harness.report: {len(works)} scenes, {n_configs} configs at {preset.width}×"
               f"{preset.height}, {preset.spp} spp (Mitsuba {preset.ref_spp}); "
               f"{guess['ours_renders']} of our renders and {guess['mitsuba_renders']} Mitsuba "
@@ -440,18 +460,24 @@ def bench_scenes(runs: list[SceneRun]) -> list[SceneRun]:
     return big + [r for r in ordered[-1:] if r not in big]
 
 
+def bench_key(runs: list[SceneRun], preset: Preset, outputs: OutputCache) -> str:
+    """The output-cache key of the bench on `runs` (already the bench's scenes)."""
+    from harness.render_cache import scene_digest
+
+    return outputs.key({"item": "bench", **bench_params(preset),
+                        "scenes": [[r.name, scene_digest(r.scene)] for r in runs]},
+                       code="harness.bench_bvh")
+
+
 def run_bench(runs: list[SceneRun], preset: Preset, outputs: OutputCache) -> dict:
     """Part 2's BVH table (harness.bench_bvh) on this report's scenes.  Its figures are
     kept in the output cache with everything else, so a warm run shows the figures
     measured with the same code; any code change measures again."""
     from harness import bench_bvh
-    from harness.render_cache import scene_digest
 
     params = bench_params(preset)
     runs = bench_scenes(runs)
-    key = outputs.key({"item": "bench", **params,
-                       "scenes": [[r.name, scene_digest(r.scene)] for r in runs]},
-                      code="harness.bench_bvh")
+    key = bench_key(runs, preset, outputs)
     cached = outputs.load(key, Path("."))  # a bench entry has no files
     if cached is not None:
         return {**cached, "cache": "hit"}
@@ -526,10 +552,12 @@ def main(argv: list[str]) -> int:
                           command=" ".join(["python -m harness.report", *argv]))
     s = report["summary"]
     print(f"harness.report: wrote {(out / 'index.html').resolve()}")
+    cached = s["estimate"]["ours_renders"] + s["estimate"]["mitsuba_renders"] == 0
     print(f"{s['scenes']} scenes, {s['configs']} configs: {s['passed']} passed, "
           f"{s['failed']} failed" + (f", {s['errors']} errors" if s["errors"] else "")
           + f" in {est.format_seconds(s['seconds'])} "
-          f"(estimated {est.format_seconds(s['estimate_seconds'])})")
+          + ("(every render from the caches)" if cached else
+             f"(estimated {est.format_seconds(s['estimate_seconds'])})"))
     return 0
 
 

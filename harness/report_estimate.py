@@ -8,7 +8,8 @@ small renders of ours per scene (4 and 32 spp at depth 0, 32 spp at depth 2, at 
 preset's resolution) give F, c₀ and c₁ and the continuation share; three Mitsuba renders of the
 first scene that needs any (4 and 32 spp at depth 1, 32 spp at depth 3) give Mitsuba's.
 Renders already in a cache cost nothing; the per-config work after rendering (comparison,
-maps, PNGs) is timed once on synthetic images and added.
+maps, PNGs) is timed once on synthetic images and added, and so are typical figures for
+the BVH bench and the stability cases when they are not cached.
 
 It is a model, not a promise: the report prints it with a margin and records it beside
 the measured time in report.json, so its accuracy is visible.
@@ -29,6 +30,9 @@ from renderer.scene import DELTA_LIGHTS, LIGHT_AREA
 MARGIN = 1.25  # the printed estimate is the model's figure times this
 MITSUBA_RR_DEPTH = 5  # Mitsuba's path integrator starts its own roulette here
 MITSUBA_RR_KEEP = 0.6  # …and keeps about this share of paths per bounce in a Cornell box
+# typical seconds on 2 cores (measured once, not per run), indexed by "is the preset full":
+BENCH_SCENE_SECONDS = (10.0, 60.0)  # one scene of the BVH bench
+STABILITY_SECONDS = (30.0, 300.0)  # harness.stability's cases, quick and full sizes
 CAL_DEPTH = 2
 CAL_SPP = (4, 32)  # large enough that a render's time is not all launch overhead
 
@@ -140,7 +144,8 @@ def measure_ours(run: SceneRun, preset: Preset) -> tuple[Cost, SceneShape]:
 
 
 def measure_mitsuba(run: SceneRun, preset: Preset, shape: SceneShape) -> Cost:
-    """Three Mitsuba renders of one scene (after a warm-up) into a throwaway cache."""
+    """Three Mitsuba renders of one scene (after warming both kernels up) into a
+    throwaway cache."""
     from harness.reference import reference
 
     base = preset.base().with_(max_depth=1)
@@ -151,7 +156,9 @@ def measure_mitsuba(run: SceneRun, preset: Preset, shape: SceneShape) -> Cost:
             reference(run.scene, cam, cfg.with_(seed=seed), cache_dir=Path(tmp))
             return time.perf_counter() - t0
 
+        # each max_depth is its own kernel: compile both before timing either
         seconds(base.with_(spp=1), 1)
+        seconds(base.with_(spp=1, max_depth=3), 5)
         small, big = seconds(base.with_(spp=4), 2), seconds(base.with_(spp=32), 3)
         deep = seconds(base.with_(spp=32, max_depth=3), 4)
     pixels = base.width * base.height

@@ -164,15 +164,19 @@ def tables(cases: dict | None) -> tuple[list[dict], list[str]]:
     return out, notes
 
 
+def stability_key(preset: Preset, outputs: OutputCache) -> str:
+    return outputs.key({"item": "stability", "quick": preset.name != "full"},
+                       code="harness.stability")
+
+
 def stability(preset: Preset, outputs: OutputCache) -> dict:
     """harness.stability's results for this preset, through the output cache."""
-    quick = preset.name != "full"
-    key = outputs.key({"item": "stability", "quick": quick}, code="harness.stability")
+    key = stability_key(preset, outputs)
     cached = outputs.load(key, Path("."))  # no files
     if cached is not None:
         return {**cached, "cache": "hit"}
     from harness.stability import run_stability
 
-    cases = run_stability(quick)
+    cases = run_stability(preset.name != "full")
     outputs.store(key, cases, [], Path("."))
     return {**cases, "cache": "miss"}

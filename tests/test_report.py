@@ -72,7 +72,14 @@ def test_report_generates_and_its_json_validates(reports):
     jsonschema.validate(data, json.loads(SCHEMA.read_text()))
     assert (folder / "index.html").is_file() and (folder / "style.css").is_file()
     s = data["summary"]
-    assert s["scenes"] == 2 and s["configs"] == s["passed"] + s["failed"] + s["errors"] == 18
+    from harness.configs import plan
+    from harness.pipeline import PRESETS
+    from renderer.collada import load
+
+    planned = sum(len(set(plan(load(p), PRESETS["tiny"].base()).names()) & set(CONFIGS))
+                  for p in SCENES)
+    assert s["scenes"] == 2 and s["configs"] == s["passed"] + s["failed"] + s["errors"]
+    assert s["configs"] == planned > 10
     assert s["errors"] == 0, [c["error"] for sc in data["scenes"] for c in sc["configs"]
                               if c["verdict"] == "error"]
     out = reports["stdout"]["cold"]
