@@ -502,11 +502,11 @@ def run_bench(runs: list[SceneRun], preset: Preset, outputs: OutputCache) -> dic
 
 def stability_summary(scenes: list[dict], preset: Preset, outputs: OutputCache,
                       run_cases: bool) -> dict:
-    """NaN/Inf samples dropped per scene over every config of this report, and the stiff
-    and extreme cases of harness.stability (unless left out)."""
+    """NaN/Inf samples dropped per scene (by slug) over every config of this report, and
+    the stiff and extreme cases of harness.stability (unless left out)."""
     from harness import report_stability
 
-    per_scene = {s["name"]: sum(int(c.get("ours", {}).get("nan_count", 0))
+    per_scene = {s["slug"]: sum(int(c.get("ours", {}).get("nan_count", 0))
                                 for c in s["configs"]) for s in scenes}
     cases = report_stability.stability(preset, outputs) if run_cases else None
     tables, notes = report_stability.tables(cases)

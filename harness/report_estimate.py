@@ -4,9 +4,9 @@ A render's time is modelled as a fixed part plus its samples times a per-sample 
 grows with the work a path does: T = F + N·(c₀ + c₁·W), where W is the expected number of
 shading points per sample (paths continue past each bounce with the share measured on the
 scene, thinned by Russian roulette) weighted by the shadow rays each one casts.  Three
-small renders of ours per scene (4 and 32 spp at depth 0, 32 spp at depth 2, at the
-preset's resolution) give F, c₀ and c₁ and the continuation share; three Mitsuba renders of the
-first scene that needs any (4 and 32 spp at depth 1, 32 spp at depth 3) give Mitsuba's.
+small renders of ours per scene (8 and 64 spp at depth 0, 64 spp at depth 2, at the
+preset's resolution) give F, c₀ and c₁ and the continuation share; three Mitsuba renders of
+the first scene that needs any (8 and 64 spp at depth 1, 64 spp at depth 3) give Mitsuba's.
 Renders already in a cache cost nothing; the per-config work after rendering (comparison,
 maps, PNGs) is timed once on synthetic images and added, and so are typical figures for
 the BVH bench and the stability cases when they are not cached.
@@ -34,7 +34,7 @@ MITSUBA_RR_KEEP = 0.6  # …and keeps about this share of paths per bounce in a 
 BENCH_SCENE_SECONDS = (10.0, 60.0)  # one scene of the BVH bench
 STABILITY_SECONDS = (30.0, 300.0)  # harness.stability's cases, quick and full sizes
 CAL_DEPTH = 2
-CAL_SPP = (4, 32)  # large enough that a render's time is not all launch overhead
+CAL_SPP = (8, 64)  # near the presets' own counts: per-sample costs fall as batches grow
 
 
 @dataclass(frozen=True)
@@ -159,12 +159,13 @@ def measure_mitsuba(run: SceneRun, preset: Preset, shape: SceneShape) -> Cost:
         # each max_depth is its own kernel: compile both before timing either
         seconds(base.with_(spp=1), 1)
         seconds(base.with_(spp=1, max_depth=3), 5)
-        small, big = seconds(base.with_(spp=4), 2), seconds(base.with_(spp=32), 3)
-        deep = seconds(base.with_(spp=32, max_depth=3), 4)
+        small = seconds(base.with_(spp=CAL_SPP[0]), 2)
+        big = seconds(base.with_(spp=CAL_SPP[1]), 3)
+        deep = seconds(base.with_(spp=CAL_SPP[1], max_depth=3), 4)
     pixels = base.width * base.height
     # per_unit from depth 1 → 3: the extra shading points of the deeper render
     units = mitsuba_work(3, shape) - mitsuba_work(1, shape)
-    cost = _fit(small, 4 * pixels, big, 32 * pixels, deep, units)
+    cost = _fit(small, CAL_SPP[0] * pixels, big, CAL_SPP[1] * pixels, deep, units)
     # per_sample above includes depth 1's own shading points; move them to per_unit
     per_sample = max(0.0, cost.per_sample - cost.per_unit * mitsuba_work(1, shape))
     return Cost(cost.fixed, per_sample, cost.per_unit)

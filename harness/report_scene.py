@@ -107,8 +107,9 @@ def luminance_variance(result: RenderResult) -> float:
 
 def relmse_against(test: RenderResult, ref: RenderResult) -> float:
     """relMSE of test against ref with the reference's own noise removed:
-    mean(((t − r)² − Var r̄) / (r² + ε)), an unbiased estimate of the error against the
-    exact image (the test and the reference are independent)."""
+    mean(((t − r)² − Var r̄) / (r² + ε)): the test and the reference are independent, so
+    E(t − r)² = E(t − L)² + Var r̄ per pixel, and what is left estimates the error against
+    the exact image L (the weight uses the reference's own r, a second-order effect)."""
     t, r = test.mean, ref.mean
     w = 1.0 / (r * r + RELMSE_EPS)
     return float(np.mean(((t - r) ** 2 - ref.mean_variance) * w))

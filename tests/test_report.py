@@ -169,8 +169,6 @@ def test_input_names_are_escaped_and_never_become_paths(reports):
     data = _load(reports["cold"])
     evil = '<script>alert(1)</script>"\'&../../etc/passwd'
     scene = data["scenes"][0]
-    nans = data["stability"]["nan_inf_samples"]
-    nans[evil] = nans.pop(scene["name"])
     scene["name"], scene["file"] = evil, evil
     scene["contents"]["notes"].append(evil)
     html = report.render_html(data)
