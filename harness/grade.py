@@ -816,8 +816,9 @@ def main(argv: list[str]) -> int:
         raise UserError(f"--alpha must be in (0, 1), got {args.alpha}", where="command line")
     if not args.resolution > 0:
         raise UserError("--resolution must be > 0", where="command line")
-    if args.k < 2:
-        raise UserError(f"--k must be >= 2, got {args.k}", where="command line")
+    if args.k < 3:
+        raise UserError(f"--k must be >= 3 (a null model needs three replicates), "
+                        f"got {args.k}", where="command line")
     specs = []
     if args.manifest:
         specs += read_manifest(args.manifest, args.scene, args.config)

@@ -730,7 +730,7 @@ def test_names_from_inputs_stay_text_and_inside_out(tmp_path):
                                        f"../../etc/x.dae,{CONFIG} -m 1,{HOSTILE}\n")
     before = _files(tmp_path)
     proc = subprocess.run([sys.executable, "-m", "harness.grade", "--manifest", "manifest.csv",
-                           "--out", "out", "--cache-dir", "../../cache", "--k", "2",
+                           "--out", "out", "--cache-dir", "../../cache", "--k", "3",
                            "--ref-spp", "16"], cwd=work, capture_output=True, text=True,
                           timeout=1800)
     assert proc.returncode in (0, 1, 3), proc.stderr
