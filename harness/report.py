@@ -333,8 +333,17 @@ def generate(paths: list[Path], preset: Preset, out: Path, *, cache: Path = DEFA
     configs: only these planned configs; executor: where the renders run (the caches are
     filled through it first when it is parallel, see harness.executor)."""
     t_start = time.perf_counter()
+    phases: dict[str, float] = {}  # seconds of each stage, for report.json
+    last = t_start
+
+    def lap(name: str) -> None:
+        nonlocal last
+        now = time.perf_counter()
+        phases[name], last = now - last, now
+
     runs = [SceneRun.load(p, view=preset.view)
             for p in tqdm(paths, desc="loading scenes", leave=False)]
+    lap("load")
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     for stale in out.parent.glob(f".{out.name}.partial-*"):
@@ -353,6 +362,10 @@ def generate(paths: list[Path], preset: Preset, out: Path, *, cache: Path = DEFA
         works = [select_configs(scene_work(ctx, r, slugify(r.name, taken)), configs)
                  for r in runs]
         guess = estimate(works, ctx, bench=bench, stability=stability)
+        lap("estimate")
+        # the printed figure is for the whole run: what has passed, plus the model
+        guess["elapsed_before"] = time.perf_counter() - t_start
+        guess["seconds"] += guess["elapsed_before"]
         print(f"harness.report: {len(works)} scenes, {n_configs} configs at {preset.width}×"
               f"{preset.height}, {preset.spp} spp (Mitsuba {preset.ref_spp}); "
               f"{guess['ours_renders']} of our renders and {guess['mitsuba_renders']} Mitsuba "
@@ -368,6 +381,7 @@ def generate(paths: list[Path], preset: Preset, out: Path, *, cache: Path = DEFA
             scene["plan"]["why_not"] = {n: work.plan.why_not(n) for n in cols
                                         if n not in scene["plan"]["configs"]}
             scenes.append(scene)
+        lap("scenes")
         records = [c for s in scenes for c in s["configs"]]
         report = {
             "format": REPORT_FORMAT,
@@ -379,9 +393,11 @@ def generate(paths: list[Path], preset: Preset, out: Path, *, cache: Path = DEFA
             "columns": cols,
             "scenes": scenes,
             "bench": run_bench(runs, preset, ctx.outputs) if bench else None,
-            "stability": stability_summary(scenes, preset, ctx.outputs, stability),
-            "environment": environment(),
         }
+        lap("bench")
+        report["stability"] = stability_summary(scenes, preset, ctx.outputs, stability)
+        lap("stability")
+        report["environment"] = environment()
         report["summary"] = {
             "scenes": len(scenes), "configs": len(records),
             "passed": sum(r["verdict"] == "consistent" for r in records),
@@ -390,6 +406,7 @@ def generate(paths: list[Path], preset: Preset, out: Path, *, cache: Path = DEFA
             "estimate_seconds": guess["seconds"], "estimate": guess,
             "seconds": time.perf_counter() - t_start,
             "ours_cache": {"hits": ctx.ours.hits, "misses": ctx.ours.misses},
+            "phases": phases,
         }
         write_report(report, tmp)
         _swap_into_place(tmp, out)

@@ -31,8 +31,8 @@ MARGIN = 1.25  # the printed estimate is the model's figure times this
 MITSUBA_RR_DEPTH = 5  # Mitsuba's path integrator starts its own roulette here
 MITSUBA_RR_KEEP = 0.6  # …and keeps about this share of paths per bounce in a Cornell box
 # typical seconds on 2 cores (measured once, not per run), indexed by "is the preset full":
-BENCH_SCENE_SECONDS = (10.0, 60.0)  # one scene of the BVH bench
-STABILITY_SECONDS = (30.0, 300.0)  # harness.stability's cases, quick and full sizes
+BENCH_SCENE_SECONDS = (15.0, 60.0)  # one scene of the BVH bench (compiling included)
+STABILITY_SECONDS = (45.0, 300.0)  # harness.stability's cases, quick and full sizes
 CAL_DEPTH = 2
 CAL_SPP = (8, 64)  # near the presets' own counts: per-sample costs fall as batches grow
 
