@@ -284,7 +284,7 @@ def from_args(args) -> Executor:
 VOLATILE_KEYS = frozenset({
     "generated", "command", "environment", "bench", "estimate", "estimate_seconds",
     "seconds", "load_seconds", "mrays_per_s", "time_ratio", "efficiency_ratio",
-    "cache", "output_cache", "ours_cache"})
+    "cache", "output_cache", "ours_cache", "phases", "elapsed_before"})
 
 
 def stable_json(obj, volatile: frozenset[str] = VOLATILE_KEYS) -> str:
