@@ -287,7 +287,8 @@ def test_warning_is_one_stderr_line_and_exit_0(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "renderer.collada", str(path)], cwd=ROOT,
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0 and proc.stdout.startswith(str(path))
-    assert proc.stderr.splitlines() == [f"renderer.collada: warning: {path}: has no lights the CS184 "
+    assert proc.stderr.splitlines() == [f"renderer.collada: warning: {path}: has no lights "
+                                        "the CS184 "
                                         "binary renders (spot lights are dropped, emissive "
                                         "meshes emit nothing): the image is black"]
 
