@@ -1,8 +1,12 @@
 """Hypothesis profiles: "ci" (the default) and "thorough" (HYPOTHESIS_PROFILE=thorough).
 
-"ci" is derandomized (every run draws the same examples, seeded from each test's name),
-keeps no example database, has no deadline (the first example pays numba's compile time)
-and bounds the example count so the property suite stays well inside its CI budget.
+"ci" is derandomized (the seed comes from each test's name), keeps no example database,
+has no deadline (the first example pays numba's compile time) and bounds the example
+count so the property suite stays well inside its CI budget.  Derandomized is not
+frozen: hypothesis also mixes numeric literals it finds in the project's loaded modules
+into its draws, so an edit elsewhere, or collecting other test files, can change which
+examples a run sees.  Tests that must find something (the planted bugs) therefore get
+budgets several times the number of examples they were measured to need.
 "thorough" draws fresh random examples, remembers failures in .hypothesis/, and runs
 fifty times as many; use it locally before changing an intersection kernel.
 

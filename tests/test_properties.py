@@ -46,8 +46,12 @@ from renderer.scene import CameraSpec, empty_materials, make_lights, make_scene
 
 EPS64 = 2.0 ** -53
 EPS32 = 2.0 ** -24
-C_EXACT = 64  # float64 kernels against the exact reference: ulps of slack
-C_MITSUBA = 256  # float32 Mitsuba against our kernels
+# Slack of the error bands, in units of the bounds below.  Calibrated on random cases
+# (2000 per exact property, 3000 per Mitsuba one): the renderer's kernels needed at most
+# 1.1 (triangles) and 1.7 (spheres) against the exact reference, Mitsuba at most 2.6
+# (triangles) and 0.6 (spheres); the constants leave a margin of about 10.
+C_EXACT = 16
+C_MITSUBA = 32
 FINITE = {"allow_nan": False, "allow_infinity": False}
 SHRINK_CALLS = 400  # evaluations a planted-bug search may spend shrinking its find
 
@@ -691,23 +695,56 @@ def bvh_closest(soup: Soup, method: str):
     return _closest_rays(acc, soup.origins, soup.dirs, 0.0, soup.tmax)
 
 
-def check_bvh(closest, soup: Soup) -> None:
-    """The BVH's closest hit is brute force's, bit for bit, for both split rules, and its
-    any-hit (shadow) answer is whether brute force hits anything."""
+def _prim_t(soup: Soup, prim: int, i: int) -> float:
+    """t at which ray i hits primitive prim on its own (inf on a miss)."""
+    o, d = soup.origins[i], soup.dirs[i]
+    n_tri = len(soup.tris)
+    if prim < n_tri:
+        h, t, _, _ = ray_triangle(triangle_rows(soup.tris[prim:prim + 1]), 0, *o, *d, 0.0,
+                                  soup.tmax)
+    else:
+        k = prim - n_tri
+        h, t = ray_sphere(sphere_rows(soup.centers[k:k + 1], soup.radii[k:k + 1]), 0, *o, *d,
+                          0.0, soup.tmax)
+    return t if h else math.inf
+
+
+def _t_tolerance(soup: Soup, prim: int, i: int) -> float:
+    """The error bound of the t at which ray i hits primitive prim (check_triangle's or
+    check_sphere's, from the exact reference)."""
+    ray = Ray(tuple(soup.origins[i]), tuple(soup.dirs[i]), 0.0, soup.tmax)
+    n_tri = len(soup.tris)
+    if prim < n_tri:
+        ex = exact_triangle(tuple(map(tuple, soup.tris[prim])), ray)
+        return C_EXACT * EPS64 * ex.kappa * ex.size / _norm(ray.d)
+    c, r = tuple(soup.centers[prim - n_tri]), float(soup.radii[prim - n_tri])
+    ex = exact_sphere(c, r, ray)
+    band = C_EXACT * EPS64 * ex.scale * r
+    return C_EXACT * EPS64 * ex.scale * (1 + r / math.sqrt(max(abs(ex.r2_minus_h2), band)))
+
+
+def check_bvh(closest, soup: Soup, *, exact: bool = False) -> None:
+    """For both split rules: the BVH hits what brute force hits, its any-hit (shadow)
+    answer agrees, its primitive is hit at exactly the t it returns, and no primitive is
+    nearer: its t is brute force's, or farther only within the error bound of brute
+    force's own t (a box test that rounds past a primitive's t cannot be told from that
+    primitive's rounding).  exact: bit-identical t and the same primitive, ties to the
+    smaller id, as renderer.accel promises."""
     want_t, want_p = brute_force(triangle_rows(soup.tris),
                                  sphere_rows(soup.centers, soup.radii), soup.origins,
                                  soup.dirs, 0.0, soup.tmax)
     for method in ("sah", "homework"):
         t, p, hit = closest(soup, method)
-        same_t = (t == want_t) | (np.isinf(t) & np.isinf(want_t))
-        bad = np.flatnonzero((p != want_p) | ~same_t | (hit != (want_p >= 0)))
-        if bad.size:
-            i = int(bad[0])
+        bad = (hit != (want_p >= 0)) | ((p >= 0) != (want_p >= 0)) | (t < want_t)
+        for i in np.flatnonzero(~bad & (p >= 0) & ((p != want_p) | (t != want_t))):
+            bad[i] = exact or _prim_t(soup, int(p[i]), int(i)) != t[i] or \
+                t[i] - want_t[i] > _t_tolerance(soup, int(want_p[i]), int(i))
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
             raise AssertionError(
                 f"{method} BVH: ray o={soup.origins[i].tolist()!r} d={soup.dirs[i].tolist()!r} "
                 f"hits prim {int(p[i])} at t={float(t[i])!r} (any_hit {bool(hit[i])}), brute "
-                f"force prim "
-                f"{int(want_p[i])} at t={float(want_t[i])!r}; {soup!r}")
+                f"force prim {int(want_p[i])} at t={float(want_t[i])!r}; {soup!r}")
 
 
 # ------------------------------------------------------------------ the properties
@@ -724,7 +761,7 @@ SEGMENT_BOX_SOUP = Soup(np.array([[[0.0, 0.25, 0.25], [0.25, 0.25, 0.25], [0.25,
                         math.inf)
 
 # two copies of a sliver hit exactly at its corner, the corner of its box: the box test's
-# rounding culls the second leaf at the tie, so the larger id wins (brute force: the smaller)
+# rounding culls the other leaf at the tie, so the larger id wins (brute force: the smaller)
 _B = [[0.0, 87.5, 87.5], [87.5, 87.5, 87.5], [0.08750000000000001, 87.58749999999999,
                                               87.58749999999999]]
 TIE_AT_BOX_CORNER_SOUP = Soup(np.array([_B, _B]), np.zeros((0, 3)), np.zeros(0),
@@ -764,16 +801,27 @@ def test_sphere_against_mitsuba(case):
     check_sphere_mitsuba(ray_sphere, case)
 
 
-@pytest.mark.xfail(strict=False, reason="open finding: on a degenerate soup the SAH BVH breaks an "
-                   "equal-t tie differently from brute force (prim 1 vs 0 at the same t); "
-                   "reported on issue 8")
 @given(soups())
 @example(SEGMENT_BOX_SOUP)
-@example(TIE_AT_BOX_CORNER_SOUP)
 @settings(max_examples=examples(2))
 def test_bvh_equals_brute_force(soup):
     note(repr(soup))
     check_bvh(bvh_closest, soup)
+
+
+@given(soups())
+@example(TIE_AT_BOX_CORNER_SOUP)
+@settings(max_examples=examples(2))
+@pytest.mark.xfail(strict=True, reason="open finding (issue 8): where a primitive is hit at "
+                   "a corner or edge of its box, the box entry can round past the "
+                   "primitive's t (93 ulps on TIE_AT_BOX_CORNER_SOUP, beyond renderer.accel's "
+                   "64-ulp pad): a tie then goes to a larger id, or a hit a few ulps nearer is "
+                   "skipped")
+def test_bvh_is_bit_identical_to_brute_force(soup):
+    """renderer.accel's stronger promise: bit-identical t, ties to the smaller id.  Strict,
+    so a fix is noticed."""
+    note(repr(soup))
+    check_bvh(bvh_closest, soup, exact=True)
 
 
 # ------------------------------------------------------------- planted bugs caught
@@ -904,12 +952,16 @@ def _minimal_failure(strategy, check, planted, budget: int):
     return found
 
 
+# Search budgets (ci profile: 500, 500, 1000, 1000, 400 examples) against the examples each
+# planted bug took to be found from 10 random seeds: at most 147 (sign error, exact), 142
+# (sign error, Mitsuba), 263 (naive sphere, exact), 53 (float32 sphere, Mitsuba) and 58
+# (first-hit BVH).
 @pytest.mark.parametrize("check", [check_triangle, check_triangle_mitsuba],
                          ids=["exact", "mitsuba"])
 def test_planted_mt_sign_error_is_caught(check):
     mitsuba = check is check_triangle_mitsuba
     case = _minimal_failure(triangle_cases(mitsuba=mitsuba), check, mt_sign_error,
-                            examples(2))
+                            examples(5))
     check(ray_triangle, case)
 
 
