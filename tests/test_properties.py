@@ -361,6 +361,32 @@ def plane_distance(v, ray: Ray, t: float) -> float:
     return abs(_float(_dot(_sub(p, v0), n) / _dot(n, n))) * _norm(n)
 
 
+def _segment_dist2(p, a, b) -> Fraction:
+    """Exact squared distance from point p to the segment ab (a point when a = b)."""
+    ab, ap = _sub(b, a), _sub(p, a)
+    den = _dot(ab, ab)
+    s = min(max(_dot(ap, ab) / den, Fraction(0)), Fraction(1)) if den else Fraction(0)
+    q = _sub(ap, tuple(s * x for x in ab))
+    return _dot(q, q)
+
+
+def triangle_distance(v, ray: Ray, t: float) -> float:
+    """Exact distance from o + t·d to the closed triangle v as a point set (a segment or a
+    point when it is degenerate)."""
+    v0, v1, v2 = (_frac(c) for c in v)
+    p = tuple(a + Fraction(t) * b for a, b in zip(_frac(ray.o), _frac(ray.d), strict=True))
+    n = _cross(_sub(v1, v0), _sub(v2, v0))
+    nn = _dot(n, n)
+    if nn:
+        h = _dot(_sub(p, v0), n) / nn
+        q = _sub(p, tuple(h * x for x in n))
+        w = [_dot(_cross(_sub(b, q), _sub(c, q)), n) for b, c in ((v1, v2), (v2, v0), (v0, v1))]
+        if all(x >= 0 for x in w) or all(x <= 0 for x in w):
+            return math.sqrt(_float(h * h * nn))
+    d2 = min(_segment_dist2(p, a, b) for a, b in ((v0, v1), (v1, v2), (v2, v0)))
+    return math.sqrt(_float(d2))
+
+
 def barycentric_gap(v, ray: Ray, t: float, b1: float, b2: float) -> float:
     """Exact distance between v0 + b1·e1 + b2·e2 (the returned weights, which shading
     interpolates with) and o + t·d (the returned t)."""
@@ -427,8 +453,9 @@ def _call_triangle(kernel, v, ray: Ray, tmin: float | None = None):
 def check_triangle(kernel, case: TriangleCase) -> None:
     """Against the exact reference: a hit has a finite t in [tmin, tmax], lies on the plane
     and inside the triangle within the error band, and its barycentric weights locate the
-    same point; outside the band hit/miss and t agree.  Rays parallel to the plane
-    (det = 0 exactly) must only never give a non-finite t."""
+    same point; outside the band hit/miss and t agree.  For rays parallel to the plane and
+    for degenerate triangles (det = 0 exactly) a hit must have a finite t and lie on the
+    triangle (within C·ε·(L + |t·d|) of it as a point set)."""
     ray = case.ray
     hit, t, b1, b2 = _call_triangle(kernel, case.v, ray)
     ex = exact_triangle(case.v, ray)
@@ -438,7 +465,11 @@ def check_triangle(kernel, case: TriangleCase) -> None:
             f"edge distances {ex.edge_dist!r}, band {tol_d:.3g}")
     if hit:
         assert math.isfinite(t) and ray.tmin <= t <= ray.tmax, f"t out of range: {what}"
-    if ex.parallel:
+    if ex.parallel:  # parallel or degenerate: a hit may only be a point of the triangle
+        if hit:
+            dist = triangle_distance(case.v, ray, t)
+            tol = C_EXACT * EPS64 * (ex.size + abs(t) * _norm(ray.d))
+            assert dist <= tol, f"hit {dist:.3g} away from the triangle: {what}"
         return
     if hit:
         pd = plane_distance(case.v, ray, t)
@@ -776,6 +807,30 @@ TIE_AT_BOX_CORNER_SOUP = Soup(np.array([_B, _B]), np.zeros((0, 3)), np.zeros(0),
 @settings(max_examples=examples(4))
 def test_triangle_against_exact(case):
     note(repr(case))
+    check_triangle(ray_triangle, case)
+
+
+# Hits at t = −0 that thorough runs found: every numerator rounds to exactly 0 while det
+# rounds to a tiny nonzero value, so b1 = b2 = t = −0 pass the tests when tmin = 0 —
+# a triangle with two equal corners, and a ray along the line of an edge, in the plane.
+ZERO_NUMERATOR_CASES = [
+    TriangleCase(((0.25, 1.25, -1.25), (-1.25, -1.25, -1.25), (-1.25, -1.25, -1.25)),
+                 Ray((8.131941874331417, 8.131941874331417, 8.148191874331419),
+                     (-0.5770169360782902, -0.5770169360782902, -0.5780163587284056), 0.0,
+                     5.0)),
+    TriangleCase(((10.0, 0.0, 0.0), (10.0, 9.70142500145332, 2.42535625036333),
+                  (15.85925186360365, 6.706515264392961, -4.548826288980638)),
+                 Ray((-51.10700611258888, 31.23435753735317, 72.73478337896397),
+                     (5.8592518636036495, -2.9949097370603583, -6.974182539343968), 0.0,
+                     math.inf)),
+]
+
+
+@pytest.mark.xfail(strict=True, reason="open finding (issue 8): Möller–Trumbore reports a hit "
+                   "at t = −0, away from the triangle, when its numerators round to exactly 0 "
+                   "and det to a tiny nonzero (degenerate triangle, ray along an edge line)")
+@pytest.mark.parametrize("case", ZERO_NUMERATOR_CASES, ids=["equal corners", "along an edge"])
+def test_triangle_zero_numerator_hits(case):
     check_triangle(ray_triangle, case)
 
 
