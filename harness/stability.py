@@ -222,6 +222,15 @@ def top_share(samples: np.ndarray, fraction: float = TOP_SHARE) -> float:
     return float(np.sort(samples)[-k:].sum() / total)
 
 
+def samples_for_share(samples: np.ndarray, share: float = 0.5) -> int:
+    """How few of the largest samples carry `share` of the total."""
+    total = float(samples.sum())
+    if total <= 0:
+        return 0
+    cum = np.cumsum(np.sort(samples)[::-1])
+    return int(np.searchsorted(cum, share * total) + 1)
+
+
 def fireflies(quick: bool) -> dict:
     """stiff_tiny_light (2 cm light, radiance 7500) and cornell_spheres (the same power
     over 0.5 × 0.4 m): per-sample luminance of direct light by light sampling, by
@@ -238,6 +247,7 @@ def fireflies(quick: bool) -> dict:
             cfg = cfg.with_(width=sz.width, height=sz.height)
             y, bad = per_sample_luminance(scene, cfg, sz.seeds)
             rows[label] = {"samples": int(y.size), "top_0.1%_energy_share": top_share(y),
+                           "samples_with_half_the_energy": samples_for_share(y),
                            "mean": float(y.mean()), "max": float(y.max()),
                            "max_over_mean": float(y.max() / y.mean()) if y.mean() > 0 else 0.0,
                            "nan_samples": bad}

@@ -124,8 +124,10 @@ def test_no_nan_or_inf_on_any_bundled_or_stress_scene(results):
 def test_top_share():
     x = np.ones(1000)
     assert stability.top_share(x) == pytest.approx(0.001)
+    assert stability.samples_for_share(x) == 500
     x[0] = 999.0
     assert stability.top_share(x) == pytest.approx(0.5)
+    assert stability.samples_for_share(x) == 1
 
 
 def test_cli_writes_json(tmp_path, monkeypatch):
