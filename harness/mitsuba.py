@@ -449,7 +449,7 @@ def build_export(scene: Scene, camera: Camera, *, max_depth: int | None = None,
         shapes_meta.append({"id": f"sphere{i}", "material": mat_ids[mid]})
 
     lights_meta = []
-    lo, hi = _bounds_with_area_lights(scene)
+    lo, hi = scene.bbox(with_area_lights=True)
     for i in range(len(scene.lights)):
         kind = int(scene.lights.kind[i])
         lights_meta.append(_light(root, scene, i, (lo, hi), notes))
@@ -483,18 +483,6 @@ def build_export(scene: Scene, camera: Camera, *, max_depth: int | None = None,
         "notes": notes,
     }
     return Export(xml, files, meta, counts)
-
-
-def _bounds_with_area_lights(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
-    """Everything a shadow ray can hit: the objects and the area-light parallelograms."""
-    lo, hi = scene.bbox()
-    L = scene.lights
-    for i in np.flatnonzero(L.kind == LIGHT_AREA):
-        for sx in (-0.5, 0.5):
-            for sy in (-0.5, 0.5):
-                p = L.position[i] + sx * L.dim_x[i] + sy * L.dim_y[i]
-                lo, hi = np.minimum(lo, p), np.maximum(hi, p)
-    return lo, hi
 
 
 def _light(root: ET.Element, scene: Scene, i: int, bbox, notes: list[str]) -> dict:

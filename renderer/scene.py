@@ -133,11 +133,19 @@ class Scene:
     def n_spheres(self) -> int:
         return int(self.sphere_center.shape[0])
 
-    def bbox(self) -> tuple[np.ndarray, np.ndarray]:
+    def bbox(self, *, with_area_lights: bool = False) -> tuple[np.ndarray, np.ndarray]:
         """Bounding box of the objects (meshes and spheres, not lights), as the binary
-        uses it to place the camera."""
+        uses it to place the camera; with_area_lights grows it by the area lights'
+        parallelograms (everything a ray can hit)."""
         lo = np.full(3, np.inf)
         hi = np.full(3, -np.inf)
+        if with_area_lights:
+            L = self.lights
+            for i in np.flatnonzero(L.kind == LIGHT_AREA):
+                for sx in (-0.5, 0.5):
+                    for sy in (-0.5, 0.5):
+                        p = L.position[i] + sx * L.dim_x[i] + sy * L.dim_y[i]
+                        lo, hi = np.minimum(lo, p), np.maximum(hi, p)
         if self.n_triangles:
             v = self.tri_vertices.reshape(-1, 3)
             lo = np.minimum(lo, v.min(axis=0))

@@ -141,24 +141,12 @@ def _expected_counts(scene: Scene) -> tuple[int, int]:
     return groups + scene.n_spheres + n_area, len(scene.lights) + emissive_shapes
 
 
-def _expected_bbox(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
-    """Our objects' box grown by the area-light parallelograms (Mitsuba shapes too)."""
-    lo, hi = scene.bbox()
-    L = scene.lights
-    for i in np.flatnonzero(L.kind == LIGHT_AREA):
-        for sx in (-0.5, 0.5):
-            for sy in (-0.5, 0.5):
-                p = L.position[i] + sx * L.dim_x[i] + sy * L.dim_y[i]
-                lo, hi = np.minimum(lo, p), np.maximum(hi, p)
-    return lo, hi
-
-
 def check_loads(scene: Scene, tmp_path: Path) -> None:
     _, mscene, folder = open_scene(scene, 48, 36, tmp_path, max_depth=2)
     shapes, emitters = _expected_counts(scene)
     assert len(mscene.shapes()) == shapes
     assert len(mscene.emitters()) == emitters
-    lo, hi = _expected_bbox(scene)
+    lo, hi = scene.bbox(with_area_lights=True)  # Mitsuba has the rectangles as shapes
     box = mscene.bbox()
     tol = 1e-5 * max(1.0, float(np.abs(np.concatenate([lo, hi])).max()))
     np.testing.assert_allclose(np.array(box.min), lo, atol=tol)
