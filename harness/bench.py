@@ -52,10 +52,13 @@ COMMANDS = {"bvh": _bvh, "render": _render, "executor": _executor, "all": _all}
 
 
 def main(argv: list[str]) -> int:
-    if not argv or argv[0] in ("-h", "--help"):
+    if argv and argv[0] in ("-h", "--help"):
         print(USAGE)
         print(__doc__.split("\n\n")[1])
-        return 0 if argv else 2
+        return 0
+    if not argv:
+        raise UserError(f"no benchmark given; choose one of {', '.join(COMMANDS)} "
+                        "(--help says what each measures)", where="bench")
     command, rest = argv[0], argv[1:]
     if command not in COMMANDS:
         raise UserError(f"unknown benchmark {command!r}; choose one of "

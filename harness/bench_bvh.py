@@ -19,7 +19,6 @@ Also times the SAH and homework builds of a generated 1M-triangle displaced icos
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import os
@@ -32,6 +31,7 @@ import numpy as np
 
 from renderer.accel import build_accel, trace_rays, trace_rays_counted
 from renderer.camera import Camera, place
+from renderer.cli import ArgumentParser
 from renderer.errors import UserError
 from renderer.scene import CameraSpec, Scene, make_lights, make_materials, make_scene
 
@@ -295,8 +295,8 @@ def format_report(results: dict) -> str:
 
 
 def main(argv: list[str]) -> int:
-    p = argparse.ArgumentParser(prog="python -m harness.bench bvh",
-                                description=__doc__.split("\n\n")[0])
+    p = ArgumentParser(prog="python -m harness.bench bvh",
+                       description=__doc__.split("\n\n")[0])
     p.add_argument("scenes", nargs="*", help="scene files or names (default: CBbunny if "
                    "the course scenes are there, and the bundled cornell_blob)")
     p.add_argument("--rays", type=int, default=2_000_000, help="random rays [2,000,000]")

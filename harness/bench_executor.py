@@ -13,7 +13,6 @@ runs' report.json agree (harness.executor.stable_json: all but timings and cache
 
 from __future__ import annotations
 
-import argparse
 import json
 import resource
 import sys
@@ -21,6 +20,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from renderer.cli import ArgumentParser
 from renderer.errors import UserError
 
 
@@ -49,8 +49,8 @@ def main(argv: list[str]) -> int:
     from harness.pipeline import PRESETS
     from harness.report import resolve_scenes
 
-    ap = argparse.ArgumentParser(prog="python -m harness.bench_executor",
-                                 description=__doc__.split("\n\n")[0])
+    ap = ArgumentParser(prog="python -m harness.bench_executor",
+                        description=__doc__.split("\n\n")[0])
     ap.add_argument("--preset", choices=sorted(PRESETS), default="quick")
     ap.add_argument("--scenes", nargs="+", metavar="DIR_OR_FILE",
                     help="scene files or folders (default: the bundled scenes)")

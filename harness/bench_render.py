@@ -11,7 +11,6 @@ the same settings (42 s on 2 threads, DESIGN.md) is printed for reference.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import time
@@ -19,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from renderer.cli import ArgumentParser
 from renderer.config import Config
 from renderer.errors import UserError
 
@@ -94,8 +94,8 @@ def report(config: Config, scene_path: Path, ours: dict, mits: dict | None) -> s
 
 
 def main(argv: list[str]) -> int:
-    p = argparse.ArgumentParser(prog="python -m harness.bench render",
-                                description=__doc__.split("\n\n")[0])
+    p = ArgumentParser(prog="python -m harness.bench render",
+                       description=__doc__.split("\n\n")[0])
     p.add_argument("scene", nargs="?", help="scene (default: CBspheres_lambertian)")
     p.add_argument("--flags", default=DEFAULT_FLAGS, help=f"CS184 flags [{DEFAULT_FLAGS}]")
     p.add_argument("--no-mitsuba", action="store_true", help="time only our renderer")

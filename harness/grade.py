@@ -56,7 +56,7 @@ from harness.calibrate import (
 from harness.executor import add_arguments as add_executor_arguments
 from harness.executor import from_args, grade_tasks, prefetch
 from harness.stats import BlockTest, VarianceTerm, adjust_pvalues, block_sum, block_test
-from renderer.cli import run_cli
+from renderer.cli import ArgumentParser, run_cli
 from renderer.config import Config
 from renderer.errors import UserError
 from renderer.fsutil import write_text
@@ -786,11 +786,7 @@ def _finite(obj):
 # ----------------------------------------------------------------------------- CLI
 
 def _parser() -> argparse.ArgumentParser:
-    class Parser(argparse.ArgumentParser):
-        def error(self, message: str):
-            raise UserError(message, where="command line")
-
-    p = Parser(prog="python -m harness.grade", description=__doc__.split("\n\n")[0])
+    p = ArgumentParser(prog="python -m harness.grade", description=__doc__.split("\n\n")[0])
     p.add_argument("submissions", nargs="*", type=Path, help="PNG or EXR renders")
     p.add_argument("--scene", help="the COLLADA scene the submissions render")
     p.add_argument("--config", help='the CS184 flags they were rendered with, e.g. '

@@ -50,6 +50,7 @@ from harness.report_scene import (
     slugify,
 )
 from renderer import fsutil
+from renderer.cli import ArgumentParser
 from renderer.errors import UserError
 
 REPORT_FORMAT = 1
@@ -533,9 +534,9 @@ def stability_summary(scenes: list[dict], preset: Preset, outputs: OutputCache,
 # -- CLI -----------------------------------------------------------------------------------
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
-    ap = argparse.ArgumentParser(prog="python -m harness.report",
-                                 description="Render every bundled (or given) scene in both "
-                                             "renderers and write an HTML comparison report.")
+    ap = ArgumentParser(prog="python -m harness.report",
+                        description="Render every bundled (or given) scene in both "
+                                    "renderers and write an HTML comparison report.")
     ap.add_argument("--scenes", nargs="+", metavar="DIR_OR_FILE",
                     help="scene files or folders of .dae files (default: the bundled scenes)")
     ap.add_argument("--out", type=Path, help="report folder (default reports/<preset>)")

@@ -31,7 +31,6 @@ Every render is seeded; the same code and seeds give the same JSON.
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import time
@@ -44,7 +43,7 @@ from harness.compare import compare, luminance
 from renderer import fsutil
 from renderer.accel import build_accel, occluded, trace_rays
 from renderer.camera import Camera
-from renderer.cli import run_cli
+from renderer.cli import ArgumentParser, run_cli
 from renderer.collada import load
 from renderer.config import Config
 from renderer.raygen import primary_hits
@@ -611,8 +610,8 @@ def _jsonable(x):
 
 
 def main(argv: list[str]) -> int:
-    parser = argparse.ArgumentParser(prog="python -m harness.stability",
-                                     description=__doc__.split("\n\n")[0])
+    parser = ArgumentParser(prog="python -m harness.stability",
+                            description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", type=Path, required=True, help="JSON file to write")
     parser.add_argument("--quick", action="store_true", help="small sizes (seconds, for CI)")
     args = parser.parse_args(argv)

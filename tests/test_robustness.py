@@ -71,17 +71,8 @@ def _mains():
             "scenes.make_scenes": make_scenes.main}
 
 
-ARGPARSE_USAGE = ("its argparse prints the usage (several lines) before the error; "
-                  "reported to the lead")
-
-
 def _cli_id(cli: str, argv: list[str]) -> str:
     return " ".join([cli, *argv]).replace(f"{ROOT}/", "")
-
-
-def _known(cli: str, argv: list[str], reason: str):
-    return pytest.param(cli, argv, "", marks=pytest.mark.xfail(strict=True, reason=reason),
-                        id=_cli_id(cli, argv))
 
 
 # (cli, argv, fragment of the one line); BAD.dae is not XML, A_FILE a regular file.
@@ -108,13 +99,12 @@ CLI_CASES = [
     ("harness.grade", ["--manifest", "A_FILE"], "needs a CSV header"),
     ("harness.report", ["--scenes", "MISSING.dae"], "no such scene file or folder"),
     ("harness.report", ["--scenes", "EMPTY_DIR"], "folder holds no .dae scene files"),
-    _known("harness.report", ["--bogus"], ARGPARSE_USAGE),
-    _known("harness.bench", [], "with no arguments it prints its usage on stdout and exits 2 "
-           "with nothing on stderr; reported to the lead"),
+    ("harness.report", ["--bogus"], "unrecognized arguments: --bogus"),
+    ("harness.bench", [], "no benchmark given"),
     ("harness.bench", ["nope"], "unknown benchmark 'nope'"),
     ("harness.bench", ["all", "x"], "`all` takes no arguments"),
-    _known("harness.bench", ["render", "--bogus"], ARGPARSE_USAGE),
-    _known("harness.bench", ["bvh", "--bogus"], ARGPARSE_USAGE),
+    ("harness.bench", ["render", "--bogus"], "unrecognized arguments: --bogus"),
+    ("harness.bench", ["bvh", "--bogus"], "unrecognized arguments: --bogus"),
     ("scenes.make_scenes", ["nope"], "unknown scene(s) nope"),
     ("scenes.make_scenes", ["--out", "A_FILE", "point_lit"], "cannot write here"),
 ]
