@@ -7,6 +7,11 @@ means over its standard error, with Welch–Satterthwaite degrees of freedom.  T
 the average of independent pixel means, so its variance is the sum of the pixels' variances of
 the mean over P² (see harness.stats for why this, and not the pooled sample variance).
 
+An adaptively sampled render (`stopped=True`) is tested on its sums, not its pixel means:
+Wald's identity makes the count-weighted difference exactly unbiased under any stopping
+rule (see `stopped_difference`); its image still carries the rule's own bias, which the
+metrics and error maps show.
+
 Luminance is Rec. 709 Y = 0.2126 R + 0.7152 G + 0.0722 B (colour-science's BT.709 weights,
 which are CGL's Vector3D::illum).  A RenderResult holds per-channel second moments but no cross
 moments, so the luminance sample standard deviation is bounded by Σ w_c s_c (Cauchy–Schwarz;
@@ -65,18 +70,56 @@ def mean_and_variance(result: RenderResult, channels: str = "luminance"
 def welch_blocks(a: RenderResult, b: RenderResult, block: int = 8, alpha: float = 0.01,
                  correction: str = "holm", *, channels: str = "luminance",
                  mask: np.ndarray | None = None, rtol: float = 1e-5,
-                 margin: float = 0.0) -> BlockTest:
+                 stopped: bool = False) -> BlockTest:
     """Welch's t-test of E[a] = E[b] per block×block pixel block; a is the render under test,
     b the reference (biases are reported relative to b).  Family-wise error rate α across all
     blocks (and channels) by Holm or Šidák.  Pixels with < 2 samples on either side, or outside
-    mask, are left out.  margin: see harness.stats.block_test."""
+    mask, are left out.
+
+    stopped: a chose each pixel's sample count from that pixel's own samples (adaptive
+    sampling); see `stopped_difference`."""
     if a.shape != b.shape:
         raise ValueError(f"image sizes differ: {a.shape} vs {b.shape}")
-    mean_a, term_a, ok_a = mean_and_variance(a, channels)
     mean_b, term_b, ok_b = mean_and_variance(b, channels)
+    if stopped:
+        diff, terms, ref = stopped_difference(a, b, channels)
+        ok_a = a.count >= 2
+    else:
+        mean_a, term_a, ok_a = mean_and_variance(a, channels)
+        diff, terms, ref = mean_a - mean_b, [term_a, term_b], mean_b
     keep = ok_a & ok_b if mask is None else ok_a & ok_b & mask
-    return block_test(mean_a - mean_b, [term_a, term_b], ref=mean_b, block=block, mask=keep,
-                      rtol=rtol, alpha=alpha, correction=correction, margin=margin)
+    return block_test(diff, terms, ref=ref, block=block, mask=keep, rtol=rtol, alpha=alpha,
+                      correction=correction)
+
+
+def stopped_difference(a: RenderResult, b: RenderResult, channels: str = "luminance"
+                       ) -> tuple[np.ndarray, list[VarianceTerm], np.ndarray]:
+    """The per-pixel difference to test when a's sample counts come from a stopping rule.
+
+    Its pixel means are biased by the rule (a pixel whose first batch happens to look
+    converged stops there, dark or bright; one whose batch is all zero stops at 0), and so
+    is each pixel's own sample variance (the rule stops when it is small).  Its sums are
+    not: for a stopping time n of i.i.d. samples x with mean μ, S − n·μ is a martingale
+    stopped at n, so E[S − n·μ] = 0 (Wald's identity) and Var = E[Σ (x − μ)²] (its
+    quadratic variation).  So each pixel contributes S − n·mean_b (its difference of means
+    weighted by its count), with variance Σ (x − mean_b)² = sum_sq − 2·mean_b·S +
+    n·mean_b² (deviations from the reference's mean, independent of a) plus n²·var(mean_b).
+    Both are exact under any stopping rule, so the test needs no allowance for the rule's
+    bias.  Returns (diff, [a's and b's VarianceTerm], the reference to weigh biases
+    against), all divided by a's largest count; for a fixed-count render the weights are
+    equal.  Luminance: √ of the quadratic variation is bounded by Σ w_c √(its channel
+    sums) (Minkowski), conservative as in `mean_and_variance`."""
+    mean_b, term_b, _ = mean_and_variance(b, channels)
+    n = a.count.astype(np.float64)
+    scale = max(float(n.max()), 1.0)
+    qv = np.maximum(a.sum_sq - 2.0 * b.mean * a.sum + n[..., None] * b.mean**2, 0.0)
+    if channels == "luminance":
+        s, qv, n_c = a.sum @ LUMINANCE_WEIGHTS, (np.sqrt(qv) @ LUMINANCE_WEIGHTS) ** 2, n
+    else:
+        s, n_c = a.sum, n[..., None]
+    w = n_c / scale
+    terms = [VarianceTerm(qv / scale**2, n_c - 1), VarianceTerm(w * w * term_b.var, term_b.dof)]
+    return (s - n_c * mean_b) / scale, terms, w * mean_b
 
 
 def metrics(test_mean: np.ndarray, ref_mean: np.ndarray) -> dict[str, float]:
@@ -147,6 +190,7 @@ class Comparison:
     test_mean: np.ndarray = field(repr=False)
     ref_mean: np.ndarray = field(repr=False)
     channels: str = "luminance"
+    stopped: bool = False  # pixels weighted by their sample counts (see welch_blocks)
 
     @property
     def verdict(self) -> str:
@@ -164,7 +208,8 @@ class Comparison:
         """One paragraph: the verdict, where the disagreement is and how large, the metrics."""
         wt = self.welch
         h, w = wt.shape
-        test = (f"Welch's t-test on {wt.block}×{wt.block} blocks of {self.channels}, "
+        weighted = ", pixels weighted by their sample counts" if self.stopped else ""
+        test = (f"Welch's t-test on {wt.block}×{wt.block} blocks of {self.channels}{weighted}, "
                 f"{wt.correction.capitalize()} family-wise α = {wt.alpha:g}")
         if wt.reject:
             reg = self.region()
@@ -191,6 +236,7 @@ class Comparison:
         overall, overall_se = wt.region_bias()
         return {"verdict": self.verdict, "p_family": wt.p_family, "alpha": wt.alpha,
                 "correction": wt.correction, "block": wt.block, "channels": self.channels,
+                "count_weighted": self.stopped,
                 "n_tests": wt.n_tests, "n_rejected": int(wt.rejected.sum()),
                 "fraction_rejected": wt.fraction_rejected, "region": self.region(),
                 "relative_bias": overall, "relative_bias_se": overall_se,
@@ -222,11 +268,13 @@ class Comparison:
 
 def compare(test: RenderResult, ref: RenderResult, *, block: int = 8, alpha: float = 0.01,
             correction: str = "holm", channels: str = "luminance",
-            mask: np.ndarray | None = None, margin: float = 0.0) -> Comparison:
-    """Welch's block test and the metrics of test against ref, in one Comparison."""
+            mask: np.ndarray | None = None, stopped: bool = False) -> Comparison:
+    """Welch's block test and the metrics of test against ref, in one Comparison.  stopped:
+    test is adaptively sampled (see welch_blocks); the metrics still compare its image."""
     welch = welch_blocks(test, ref, block, alpha, correction, channels=channels, mask=mask,
-                         margin=margin)
-    return Comparison(welch, metrics(test.mean, ref.mean), test.mean, ref.mean, channels)
+                         stopped=stopped)
+    return Comparison(welch, metrics(test.mean, ref.mean), test.mean, ref.mean, channels,
+                      stopped)
 
 
 if __name__ == "__main__":

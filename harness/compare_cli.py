@@ -13,7 +13,6 @@ import sys
 import time
 from pathlib import Path
 
-from harness.configs import bias_margin
 from harness.pipeline import DEFAULT_CACHE, SceneRun, render_ours, render_reference
 from renderer.cli import ArgumentParser
 from renderer.config import Config
@@ -28,7 +27,10 @@ def main(argv: list[str]) -> int:
                     help="CS184 flags of the render to check (default: %(default)s)")
     ap.add_argument("--ref-spp", type=int, default=0,
                     help="reference samples per pixel (default: 4 × the config's -s)")
-    ap.add_argument("--block", type=int, default=8, help="Welch block size in pixels")
+    ap.add_argument("--block", type=int, default=0,
+                    help="Welch block size in pixels (default: a quarter of the image width, "
+                         "as the gates use: smaller blocks can hold too few of a rare path's "
+                         "samples for the test, see harness.pipeline.Preset)")
     ap.add_argument("--alpha", type=float, default=0.01, help="family-wise false-alarm rate")
     ap.add_argument("--cache", type=Path, default=DEFAULT_CACHE, help="reference cache folder")
     ap.add_argument("--refresh", action="store_true", help="re-render the reference")
@@ -38,6 +40,9 @@ def main(argv: list[str]) -> int:
         raise UserError("no such scene file", path=str(args.scene))
     config = Config.parse(args.config)
     ref_spp = args.ref_spp or 4 * config.spp
+    block = args.block or max(1, config.width // 4)
+    if block < 0:
+        raise UserError(f"--block must be positive, got {args.block}", where="command line")
     if not 0 < args.alpha < 1:
         raise UserError(f"--alpha must be in (0, 1), got {args.alpha}", where="command line")
 
@@ -56,7 +61,7 @@ def main(argv: list[str]) -> int:
         print(f"reference: rendered in Mitsuba at {ref_spp} spp in "
               f"{ref.stats.get('seconds', 0.0):.2f} s (now cached)")
     print(f"ours: {t_ours:.2f} s")
-    cmp = compare(ours, ref, block=args.block, alpha=args.alpha, margin=bias_margin(config))
+    cmp = compare(ours, ref, block=block, alpha=args.alpha, stopped=config.adaptive)
     print(cmp.summary())
     if args.out:
         from renderer.fsutil import write_text

@@ -89,16 +89,6 @@ def mitsuba_meaning(config: Config) -> MitsubaMeaning:
     return MitsubaMeaning(depths=depths, hittable_lights_only=config.hemisphere)
 
 
-def bias_margin(config: Config) -> float:
-    """The relative bias a config's estimator has by its own definition, which a gate must
-    accept: 0, except for adaptive sampling.  Its rule stops a pixel once the standard error
-    of its mean is at most tol·μ/1.96, judged on the pixel's own samples; such a stopping
-    time biases the mean by up to about that standard error (a pixel that has not yet drawn
-    its rare bright paths looks converged and stops dark).  So the adaptive gate tests
-    |bias| ≤ tol/1.96 · μ, and rejects only what lies beyond."""
-    return config.adaptive_tol / 1.96 if config.adaptive else 0.0
-
-
 def reference_scene(scene: Scene, config: Config) -> Scene:
     """The scene whose physically correct image the config's estimator converges to."""
     return scene.hittable_lights_only() if config.hemisphere else scene

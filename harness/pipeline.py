@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from harness.compare import Comparison, compare
-from harness.configs import Plan, Planned, bias_margin, plan
+from harness.configs import Plan, Planned, plan
 from renderer.camera import Camera, place
 from renderer.config import Config
 from renderer.result import RenderResult
@@ -31,7 +31,20 @@ class Preset:
 
     The binary's field of view narrows with -r (DESIGN.md): at 96×72 it is a 6° crop of
     the scene.  With view = (480, 360) a small preset shows what `-r 480 360` shows, at
-    fewer pixels: each pixel's expectation is the mean of the 480×360 pixels it covers."""
+    fewer pixels: each pixel's expectation is the mean of the 480×360 pixels it covers.
+
+    Blocks: Welch's test needs each block mean of our render close to normal, with a
+    sample variance that sees the estimator's spread.  Rare paths break that where a block
+    is too small to draw them: uniform hemisphere sampling finds the Cornell light at
+    grazing angles beside it about once per 3,000 samples (each worth ~8), and at `quick`
+    with 8-pixel blocks (4,096 samples) whole blocks there drew no hit, so their sample
+    variance was 0 and a correct render was rejected at p < 10⁻¹⁰⁰ (the cow's shadowed
+    side, lit by rare indirect paths, does the same at `-r 120 90` with 8-pixel blocks).
+    So a block must also hold well-sampled surfaces.  `ci`, `tiny` and `quick` use a
+    quarter of their width, the same 120×120 pixels of the 480×360 view (`quick` fails at
+    8 and 16, seeds 0–3); `full`, with 4× the samples per pixel, passes at 40 and fails at
+    16 and 24 (seeds 0–2).  With these blocks no planned config falsely rejects in 111 × 7
+    `ci` (seeds 0–6), 111 × 4 `quick` and 108 × 4 `tiny` runs (seeds 0–3)."""
 
     name: str
     width: int
@@ -48,10 +61,10 @@ class Preset:
 
 
 PRESETS = {
-    "ci": Preset("ci", 48, 36, 64, 256, block=12),
+    "ci": Preset("ci", 48, 36, 64, 256, block=12, view=(480, 360)),
     "tiny": Preset("tiny", 32, 24, 16, 64, block=8, view=(480, 360)),  # report tests
-    "quick": Preset("quick", 96, 72, 64, 256, block=8, view=(480, 360)),
-    "full": Preset("full", 480, 360, 256, 2048, block=16),
+    "quick": Preset("quick", 96, 72, 64, 256, block=24, view=(480, 360)),
+    "full": Preset("full", 480, 360, 256, 2048, block=40),
 }
 
 
@@ -116,8 +129,9 @@ def render_reference(run: SceneRun, config: Config, ref_spp: int, *,
                      cache_dir: Path = DEFAULT_CACHE, refresh: bool = False) -> RenderResult:
     """The Mitsuba reference for `config` (its expected image) at ref_spp samples.
 
-    Adaptive sampling converges to the same image as fixed sampling, so its reference is
-    the fixed-spp one."""
+    Adaptive sampling draws the same samples as fixed sampling and only stops early, so
+    its reference is the fixed-spp one; the comparison tests its sums, which the stopping
+    rule leaves unbiased (harness.compare.stopped_difference)."""
     from harness.reference import reference
 
     return reference(run.scene, run.camera(config), reference_config(config, ref_spp),
@@ -138,5 +152,5 @@ def run_config(run: SceneRun, planned: Planned, preset: Preset, *,
                            refresh=refresh)
     comparison = compare(ours, ref, block=preset.block,
                          alpha=preset.alpha if alpha is None else alpha,
-                         margin=bias_margin(planned.config))
+                         stopped=planned.config.adaptive)
     return Outcome(planned, ours, ref, comparison)

@@ -163,12 +163,13 @@ class BlockTest:
 
     def region_bias(self, blocks: np.ndarray | None = None) -> tuple[float, float]:
         """Relative bias pooled over the given blocks (Hb,Wb) bool (default: all), summed over
-        channels, with its standard error: (Σ diff / Σ ref, √Σ var / Σ ref)."""
+        channels, with its standard error: (Σ diff / Σ ref, √Σ var / |Σ ref|)."""
         sel = self.npix > 0 if blocks is None else blocks & (self.npix > 0)
         ref = float(self.ref_sum[sel].sum())
         if ref == 0.0:
             return 0.0, float("inf")
-        return float(self.diff_sum[sel].sum()) / ref, float(np.sqrt(self.var_sum[sel].sum())) / ref
+        se = float(np.sqrt(self.var_sum[sel].sum())) / abs(ref)
+        return float(self.diff_sum[sel].sum()) / ref, se
 
     def bbox(self, blocks: np.ndarray | None = None) -> tuple[int, int, int, int] | None:
         """Pixel bounding box (x0, y0, x1, y1), exclusive ends, of the given blocks (default:
@@ -184,8 +185,7 @@ class BlockTest:
 
 def block_test(diff: np.ndarray, terms: Sequence[VarianceTerm], *, ref: np.ndarray,
                block: int = 8, mask: np.ndarray | None = None, rtol: float = 1e-5,
-               alpha: float = 0.01, correction: str = "holm", margin: float = 0.0
-               ) -> BlockTest:
+               alpha: float = 0.01, correction: str = "holm") -> BlockTest:
     """Test, per block, that the mean of diff (H,W) or (H,W,C) is zero, given independent
     per-pixel variance terms; ref (same shape) is the reference the bias is relative to.
 
@@ -193,10 +193,7 @@ def block_test(diff: np.ndarray, terms: Sequence[VarianceTerm], *, ref: np.ndarr
     rounding (a constant emitter stored as 0.3 in one renderer and 0.30000001 in the other) do
     not count as bias; biases below rtol are not light transport.  Blocks where both sides are
     exactly constant and equal get p = 1, constant and different p = 0, never NaN.
-    mask (H,W) keeps pixels (e.g. drops a watermark or pixels with fewer than 2 samples).
-    margin δ ≥ 0 widens the null to |bias| ≤ δ·|reference block mean| (an estimator known to
-    be biased by up to δ, such as adaptive sampling's stopping rule): the statistic is
-    (|estimate| − δ·|ref|)⁺ / se, so only biases beyond the margin are rejected."""
+    mask (H,W) keeps pixels (e.g. drops a watermark or pixels with fewer than 2 samples)."""
     diff = np.asarray(diff, dtype=np.float64)
     shape = diff.shape[:2]
     if mask is None:
@@ -226,8 +223,7 @@ def block_test(diff: np.ndarray, terms: Sequence[VarianceTerm], *, ref: np.ndarr
     se = np.sqrt(v_scaled) / p_count
     with np.errstate(divide="ignore", invalid="ignore"):
         dof = np.where(var2_over_dof > 0, v_scaled**2 / var2_over_dof, np.inf)
-        excess = np.sign(estimate) * np.maximum(np.abs(estimate) - margin * np.abs(ref_mean), 0)
-        t = np.where(se > 0, excess / se, np.where(excess == 0, 0.0, np.inf))
+        t = np.where(se > 0, estimate / se, np.where(estimate == 0, 0.0, np.inf))
     p = t_pvalue(t, dof)
 
     tested = np.broadcast_to((npix > 0).reshape(bshape), p.shape).copy()

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from renderer.accel import Accel, trace_rays
-from renderer.camera import place
+from renderer.camera import Camera, place
 from renderer.config import Config
 from renderer.result import RenderResult
 from renderer.scene import LIGHT_AREA, MAT_DIFFUSE, Scene
@@ -24,12 +24,14 @@ def scaled(result: RenderResult, k: float, where: np.ndarray | None = None) -> R
                         dict(result.stats))
 
 
-def direct_without_cosine(scene: Scene, config: Config, accel: Accel) -> RenderResult:
+def direct_without_cosine(scene: Scene, config: Config, accel: Accel,
+                          camera: Camera | None = None) -> RenderResult:
     """Zero bounce + direct light from the area lights, f·L/pdf without cos θ at the
     receiver, for diffuse scenes (config.max_depth must be 1).  One light sample per area
-    light per camera sample, seeded by config.seed."""
+    light per camera sample, seeded by config.seed.  camera: the placed camera (default:
+    the binary's at config's -r, as harness.pipeline.SceneRun.camera gives without a view)."""
     assert config.max_depth == 1 and not config.hemisphere
-    cam = place(scene, config.width, config.height)
+    cam = camera or place(scene, config.width, config.height)
     h, w, n = config.height, config.width, config.spp
     rng = np.random.default_rng(config.seed + 7919)
     rows, cols = np.mgrid[0:h, 0:w]

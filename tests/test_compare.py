@@ -144,6 +144,65 @@ def test_region_only_bias_is_located(correction):
     assert 0.02 < bias < 0.08
 
 
+# --- adaptive sampling: a stopping rule picks each pixel's count ------------------------------
+
+def _disc_coverage(h: int = 32, w: int = 32) -> np.ndarray:
+    """Fraction of each pixel a disc covers (10×10 sub-points): interior 1, black outside,
+    partial at the silhouette, where a first batch can miss the disc entirely."""
+    yy, xx = np.mgrid[0:h, 0:w]
+    sub = np.linspace(0.05, 0.95, 10)
+    inside = [(yy + dy - 20) ** 2 + (xx + dx - 18) ** 2 < 9.3**2 for dy in sub for dx in sub]
+    return np.mean(inside, axis=0)
+
+
+def _coverage_samples(c: np.ndarray, spp: int, rng) -> np.ndarray:
+    hit = rng.random(c.shape + (spp,)) < c[..., None]
+    return hit * rng.exponential(1.0, hit.shape)
+
+
+def _fixed(c: np.ndarray, spp: int, seed: int) -> RenderResult:
+    s = _coverage_samples(c, spp, np.random.default_rng(seed))[..., None] * ALBEDO
+    return RenderResult(s.sum(2), (s * s).sum(2), np.full(c.shape, spp))
+
+
+def _adaptive(c: np.ndarray, spp: int, batch: int, tol: float, seed: int,
+              k: float = 1.0) -> RenderResult:
+    """CS184's rule on luminance: after every batch, stop once 1.96·σ/√n ≤ tol·μ (an
+    all-zero batch stops at once); samples scaled by k after the rule has run."""
+    x = _coverage_samples(c, spp, np.random.default_rng(seed))
+    y = x * float(ALBEDO @ compare.LUMINANCE_WEIGHTS)
+    n = np.arange(1, spp + 1)
+    s1, s2 = np.cumsum(y, -1), np.cumsum(y * y, -1)
+    sd = np.sqrt(np.maximum(s2 - s1 * s1 / n, 0) / np.maximum(n - 1, 1))
+    stop = (n % batch == 0) & (1.96 * sd / np.sqrt(n) <= tol * s1 / n)
+    stop[..., -1] = True
+    count = np.argmax(stop, -1) + 1
+    s = (x * (n <= count[..., None]))[..., None] * ALBEDO * k
+    return RenderResult(s.sum(2), (s * s).sum(2), count)
+
+
+def test_adaptive_render_is_tested_on_its_sums():
+    """The stopping rule biases pixel means (silhouette pixels whose first 4 samples miss
+    stop black), so the plain test rejects correct adaptive renders far more often than
+    α; tested on its count-weighted sums (Wald's identity) the false-alarm rate holds, and
+    a 10% darker adaptive render is still caught."""
+    c, n, alpha = _disc_coverage(), 300, 0.01
+    plain = stopped = 0
+    for seed in range(n):
+        a, b = _adaptive(c, 64, 4, 0.05, 2 * seed), _fixed(c, 256, 2 * seed + 1)
+        assert a.count.min() == 4 and a.count.max() == 64
+        plain += compare.welch_blocks(a, b, 8, alpha).reject
+        stopped += compare.welch_blocks(a, b, 8, alpha, stopped=True).reject
+    bound = stats.binom.ppf(0.999, n, alpha)
+    assert plain > bound >= stopped
+    for seed in range(20):
+        darker = _adaptive(c, 64, 4, 0.05, 9000 + seed, k=0.9)
+        for channels in ("luminance", "rgb"):
+            wt = compare.welch_blocks(darker, _fixed(c, 256, 9500 + seed), 8, alpha,
+                                      channels=channels, stopped=True)
+            assert wt.reject and wt.region_bias(wt.rejected_blocks)[0] < 0
+
+
 def test_known_variance_z_test_for_the_grader():
     """The grader's use: a noisy image with no variance of its own, tested against a known
     per-pixel variance (dof = ∞); unbiased passes, 3% darker is caught."""
@@ -202,6 +261,15 @@ def test_masked_pixels_do_not_count():
 
 
 # --- machinery --------------------------------------------------------------------------------
+
+def test_region_bias_error_is_positive_against_a_negative_reference():
+    """A bounce-k-only reference (difference of two renders) can sum to less than zero in
+    a region; the relative bias keeps its sign rule, its standard error stays positive."""
+    ref = np.full((8, 8), -0.5)
+    wt = block_test(np.full((8, 8), 0.1), [VarianceTerm(np.full((8, 8), 0.04), 10)], ref=ref)
+    bias, se = wt.region_bias()
+    assert bias == pytest.approx(-0.2) and se == pytest.approx(np.sqrt(64 * 0.04) / 32)
+
 
 def test_adjusted_p_values():
     p = np.array([0.01, 0.04, 0.03, 0.005])

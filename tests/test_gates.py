@@ -5,6 +5,8 @@ False alarms are controlled for the whole suite, not per gate: with N planned ga
 runs at α_gate = 1 − (1 − α_suite)^(1/N) (Šidák), so the chance that any gate of a correct
 renderer fails is α_suite = 0.01.  Within a gate, Holm's correction across blocks keeps the
 gate's own family-wise rate at α_gate.  Seeds are fixed, so the outcome is deterministic.
+Every gate sees the view of `-r 480 360` at the ci preset's 48×36 pixels (Preset.view): the
+whole scene is under test, not the 3° crop the binary's field of view gives at `-r 48 36`.
 
 The companion tests below run the same machinery at the same α_gate on images with a
 known bias and require a rejection where the bias is.
@@ -16,7 +18,7 @@ import numpy as np
 import pytest
 from bias_injection import direct_without_cosine, scaled
 
-from harness.configs import DEPTHS, LIGHT_SWEEP, bias_margin
+from harness.configs import DEPTHS, LIGHT_SWEEP
 from harness.pipeline import PRESETS, SceneRun, render_ours, render_reference, run_config
 from scenes.make_scenes import bundled_scenes
 
@@ -33,7 +35,7 @@ SCENES = {p.stem: p for p in bundled_scenes()}
 
 @pytest.fixture(scope="session")
 def scene_runs(tmp_path_factory):
-    return {name: SceneRun.load(path) for name, path in SCENES.items()}
+    return {name: SceneRun.load(path, view=PRESET.view) for name, path in SCENES.items()}
 
 
 @pytest.fixture(scope="session")
@@ -71,8 +73,7 @@ def _gate(run, config, ours, gate_alpha, cache_dir):
     from harness.compare import compare
 
     ref = render_reference(run, config, PRESET.ref_spp, cache_dir=cache_dir)
-    return compare(ours, ref, block=PRESET.block, alpha=gate_alpha,
-                   margin=bias_margin(config))
+    return compare(ours, ref, block=PRESET.block, alpha=gate_alpha, stopped=config.adaptive)
 
 
 def _direct(run):
@@ -104,7 +105,7 @@ def test_gate_rejects_a_region_made_darker_only_there(scene_runs, gate_alpha, ca
 def test_gate_rejects_an_image_missing_the_cosine_term(scene_runs, gate_alpha, cache_dir):
     run = scene_runs["cornell_empty"]
     cfg = _direct(run)
-    ours = direct_without_cosine(run.scene, cfg, run.accel)
+    ours = direct_without_cosine(run.scene, cfg, run.accel, run.camera(cfg))
     cmp = _gate(run, cfg, ours, gate_alpha, cache_dir)
     assert cmp.verdict == "biased", cmp.summary()
     # Dropping cos θ at the receiver brightens grazing light most: the walls, not the floor
@@ -133,11 +134,12 @@ def test_gate_rejects_hemisphere_sampling_with_pdf_one_over_pi(scene_runs, gate_
     assert cmp.verdict == "biased", cmp.summary()
 
 
-def test_adaptive_gate_rejects_a_bias_beyond_its_margin(scene_runs, gate_alpha, cache_dir):
-    """The adaptive gate accepts the stopping rule's own bias (≤ tol/1.96) but not more:
-    an adaptive render 6% too dark must be rejected."""
+def test_adaptive_gate_rejects_a_3_percent_darker_image(scene_runs, gate_alpha, cache_dir):
+    """The adaptive gate weights pixels by their counts (Wald's identity makes that exact
+    under the stopping rule), so it needs no allowance for the rule's own bias: an
+    adaptive render 3% too dark must be rejected."""
     run = scene_runs["point_lit"]
     cfg = {p.name: p for p in run.plan(PRESET).configs}["adaptive"].config
-    assert bias_margin(cfg) < 0.06
-    cmp = _gate(run, cfg, scaled(render_ours(run, cfg), 0.94), gate_alpha, cache_dir)
+    cmp = _gate(run, cfg, scaled(render_ours(run, cfg), 0.97), gate_alpha, cache_dir)
     assert cmp.verdict == "biased", cmp.summary()
+    assert cmp.welch.region_bias(cmp.welch.rejected_blocks)[0] < 0
