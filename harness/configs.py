@@ -19,7 +19,6 @@ from renderer.config import Config
 from renderer.scene import (
     DELTA_LIGHTS,
     LIGHT_AREA,
-    LIGHT_HEMISPHERE,
     MAT_DIFFUSE,
     MAT_EMISSION,
     MAT_MICROFACET,
@@ -155,7 +154,6 @@ def plan(scene: Scene, base: Config | None = None) -> Plan:
     has_area = scene.has_light(LIGHT_AREA)
     n_delta = sum(scene.lights.count(k) for k in DELTA_LIGHTS)
     only_delta = n_delta > 0 and n_delta == len(scene.lights)
-    has_hemi_light = scene.has_light(LIGHT_HEMISPHERE)
     emissive = bool(len(scene.emissive_material_ids())) and bool(
         np.isin(scene.tri_material, scene.emissive_material_ids()).any()
         or np.isin(scene.sphere_material, scene.emissive_material_ids()).any())
@@ -166,7 +164,7 @@ def plan(scene: Scene, base: Config | None = None) -> Plan:
         out.configs.append(Planned(name, part, base.with_(**changes), title))
 
     add("zero_bounce", "3", "Zero-bounce (emission only, -m 0)", max_depth=0)
-    if not emissive and not has_hemi_light:
+    if not has_area and not emissive:  # camera rays that miss see black, sky light or not
         out.left_out["zero_bounce_sweep"] = (
             "no area light or emissive surface: the zero-bounce image is black; it is "
             "shown once")

@@ -68,7 +68,7 @@ def test_hemisphere_reference_scene_keeps_only_hittable_lights():
 def test_plan_leaves_out_what_a_lone_point_lit_plane_does_not_need():
     p = plan(scene_with(quad(), [POINT]))
     assert "light_sample_sweep" in p.left_out and "hemisphere_sweep" in p.left_out
-    assert "multi_bounce_sweep" in p.left_out
+    assert "multi_bounce_sweep" in p.left_out and "zero_bounce_sweep" in p.left_out
     assert "direct_hemisphere" in p.names() and "depth_3" not in p.names()
 
 
@@ -78,7 +78,7 @@ def test_plan_of_an_area_lit_box_has_every_family():
     for name in ("zero_bounce", "direct_light", "direct_hemisphere", "light_samples_64",
                  "depth_5", "bounce_3", "depth_100_rr", "adaptive"):
         assert name in p.names()
-    assert "light_sample_sweep" not in p.left_out and "multi_bounce_sweep" not in p.left_out
+    assert not {"light_sample_sweep", "multi_bounce_sweep", "zero_bounce_sweep"} & set(p.left_out)
 
 
 def test_interreflection_probe():
