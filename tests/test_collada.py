@@ -48,6 +48,9 @@ from renderer.scene import (
 
 Z_UP = np.array([[-1, 0, 0], [0, 0, 1], [0, 1, 0]], float)
 
+# scenes built to pin down geometry and cameras carry no light on purpose
+LIGHTLESS = pytest.mark.filterwarnings("ignore:.*has no lights:renderer.collada.SceneWarning")
+
 
 def _xml(path: Path) -> ET.Element:
     root = ET.parse(path).getroot()
@@ -186,6 +189,7 @@ def test_up_axis_entry_transform(tmp_path, up, mapped):
     np.testing.assert_allclose(scene.tri_vertices[0, 0], mapped)
 
 
+@LIGHTLESS
 def test_node_hierarchy_and_spec_transform_order(tmp_path):
     """parent <translate> · child <translate><rotate><scale>, applied right to left."""
     child = node("floor", geometry_instance("#floor-mesh", "#floor-material"),
@@ -200,6 +204,7 @@ def test_node_hierarchy_and_spec_transform_order(tmp_path):
     assert any(np.allclose(c, [-1, 2, 5]) for c in corners)
 
 
+@LIGHTLESS
 def test_children_are_visited_first_and_the_last_camera_wins(tmp_path):
     cams = camera("cam") + camera("wide", xfov="80")
     inner = node("inner", '<instance_camera url="#wide"/>')
@@ -249,6 +254,7 @@ def test_light_kinds_and_transforms(tmp_path):
     np.testing.assert_allclose(L.position[3], [1, 2, 4])
 
 
+@LIGHTLESS
 def test_materials_cgl_phong_lambert_and_default(tmp_path):
     effects = (phong_effect("red", "0.9 0.1 0.1")
                + '<effect id="flat"><profile_COMMON><technique sid="common"><lambert>'
@@ -285,6 +291,7 @@ def test_materials_cgl_phong_lambert_and_default(tmp_path):
     assert m.names[7] == "default"
 
 
+@LIGHTLESS
 def test_sphere_transform_and_material(tmp_path):
     t = "<matrix>2 0 0 1 0 2 0 2 0 0 2 3 0 0 0 1</matrix>"
     text = minimal(up="Y_UP", geometries=sphere_geometry("ball", "0.25"),
@@ -332,6 +339,7 @@ def test_file_normals_are_ignored_and_positions_pass_through_float32(tmp_path):
     assert (np.abs(n[:, 1]) > 0.9).all()  # Z_UP: the floor's normal is ±y, not the file's
 
 
+@LIGHTLESS
 def test_short_camera_matrix_is_padded_with_zeros_like_the_binary(tmp_path):
     cam = node("Camera", '<instance_camera url="#cam"/>',
                "<matrix>-1 0 0 0 0 0 1 3 0 0 0 0 0 0 1</matrix>")  # CBgems' 15 numbers
@@ -357,6 +365,7 @@ def test_cli_summary(capsys):
     assert len(out.splitlines()) <= 24
 
 
+@LIGHTLESS
 def test_group_node_without_instance_is_accepted(tmp_path):
     text = minimal(nodes=node("empty") + node("floor", geometry_instance("#floor-mesh"))
                    + node("Camera", '<instance_camera url="#cam"/>', CB_CAMERA_MATRIX))
