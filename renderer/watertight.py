@@ -23,7 +23,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from renderer.intersect import ray_triangle, triangle_rows
+from renderer.intersect import triangle_rows
 
 MT64, MT32, WT64, WT32 = "mt64", "mt32", "wt64", "wt32"
 KERNELS = (MT64, MT32, WT64, WT32)
@@ -129,31 +129,11 @@ def ray_triangle_watertight(data, k, ox, oy, oz, dx, dy, dz, tmin, tmax, one):
 
 
 @njit(cache=True)
-def _hits64(kind, rows, origins, dirs, ptr, cand, tmin, tmax):
-    """Per ray, how many of its candidate triangles report a hit (float64 kernels: the
-    renderer's own Möller–Trumbore, or the watertight test)."""
+def _hits(kind, rows, origins, dirs, ptr, cand, tmin, tmax, one):
+    """Per ray, how many of its candidate triangles report a hit, in the dtype of `one`:
+    kind 0 Möller–Trumbore (in float64 bit for bit the renderer's own), 1 watertight."""
     n = origins.shape[0]
     out = np.zeros(n, np.int64)
-    one = np.float64(1.0)
-    for i in range(n):
-        ox, oy, oz = origins[i, 0], origins[i, 1], origins[i, 2]
-        dx, dy, dz = dirs[i, 0], dirs[i, 1], dirs[i, 2]
-        for j in range(ptr[i], ptr[i + 1]):
-            if kind == 0:
-                h = ray_triangle(rows, cand[j], ox, oy, oz, dx, dy, dz, tmin, tmax)[0]
-            else:
-                h = ray_triangle_watertight(rows, cand[j], ox, oy, oz, dx, dy, dz, tmin, tmax,
-                                            one)[0]
-            out[i] += h
-    return out
-
-
-@njit(cache=True)
-def _hits32(kind, rows, origins, dirs, ptr, cand, tmin, tmax):
-    """`_hits64` for float32 rows and rays, in float32 arithmetic."""
-    n = origins.shape[0]
-    out = np.zeros(n, np.int64)
-    one = np.float32(1.0)
     for i in range(n):
         ox, oy, oz = origins[i, 0], origins[i, 1], origins[i, 2]
         dx, dy, dz = dirs[i, 0], dirs[i, 1], dirs[i, 2]
@@ -171,20 +151,20 @@ def count_hits(kernel: str, vertices: np.ndarray, origins: np.ndarray, dirs: np.
                ptr: np.ndarray, cand: np.ndarray) -> np.ndarray:
     """For each ray i, the number of triangles cand[ptr[i]:ptr[i+1]] that `kernel` (one of
     KERNELS) reports hit in [0, ∞).  0 where the candidates cover the ray's crossing is a
-    leak.  mt64 is the renderer's own kernel on its own rows (renderer.intersect)."""
+    leak.  mt64 is the renderer's own kernel on its own rows (ray_triangle_mt in float64
+    is renderer.intersect.ray_triangle bit for bit, tests/test_watertight.py)."""
     if kernel not in KERNELS:
         raise ValueError(f"unknown kernel {kernel!r}; choose one of {KERNELS}")
     ptr = np.ascontiguousarray(ptr, np.int64)
     cand = np.ascontiguousarray(cand, np.int64)
     if kernel in (MT64, WT64):
+        f = np.float64
         rows = triangle_rows(vertices) if kernel == MT64 else vertex_rows(vertices)
-        return _hits64(0 if kernel == MT64 else 1, rows,
-                       np.ascontiguousarray(origins, np.float64),
-                       np.ascontiguousarray(dirs, np.float64), ptr, cand, 0.0, np.inf)
-    rows = edge_rows_f32(vertices) if kernel == MT32 else vertex_rows(vertices, np.float32)
-    return _hits32(0 if kernel == MT32 else 1, rows, np.ascontiguousarray(origins, np.float32),
-                   np.ascontiguousarray(dirs, np.float32), ptr, cand, np.float32(0.0),
-                   np.float32(np.inf))
+    else:
+        f = np.float32
+        rows = edge_rows_f32(vertices) if kernel == MT32 else vertex_rows(vertices, f)
+    return _hits(0 if kernel in (MT64, MT32) else 1, rows, np.ascontiguousarray(origins, f),
+                 np.ascontiguousarray(dirs, f), ptr, cand, f(0.0), f(np.inf), f(1.0))
 
 
 class FeatureRays(NamedTuple):
