@@ -18,8 +18,11 @@ next to the child links.  Traversal tests the four boxes at once with explicit
 <4 x double> vector code and visits the hit children nearest first.
 
 Primitive ids are 0..T−1 for the scene's triangles (Scene.tri_* order) and T..T+S−1 for its
-spheres.  Leaves address *slots*: the primitives re-stored in leaf order, so a leaf's data
-is contiguous; `prim_index` maps a slot back to its primitive id.
+spheres.  A leaf's primitives are re-stored next to each other as *packets* of `LANES`,
+structure-of-arrays (a packet is nine rows of four lanes), its triangles first and then
+its spheres, never both in one packet.  Traversal tests a triangle packet with explicit
+<4 x double> Möller–Trumbore code, lane for lane the scalar `ray_triangle`: one division
+and no data-dependent branch for four triangles.  Spheres are tested one by one.
 
 Traversal (`closest_hit`, `any_hit`) is iterative with a fixed stack on the native
 stack; the build keeps the binary tree within `MAX_DEPTH` levels by switching to halving
@@ -42,14 +45,14 @@ from numba.extending import intrinsic
 from renderer.intersect import (
     SPHERE_WIDTH,
     TRI_WIDTH,
-    ray_sphere,
-    ray_triangle,
+    ray_sphere_at,
     sphere_rows,
     triangle_rows,
 )
 from renderer.scene import Scene
 
 MAX_DEPTH = 64  # the build never makes a deeper binary tree
+LANES = 4  # primitives per packet
 STACK = 3 * MAX_DEPTH + 8  # traversal stack: ≤ 3 pending siblings per level, + 4 spare
 SAH_BINS = 32
 # SAH cost of visiting a node, in units of one primitive test, for deciding whether a
@@ -69,15 +72,17 @@ _NEAR_PAD = 1.0 - 64 * 2.0**-53
 class Accel(NamedTuple):
     """A built BVH and the primitive data traversal reads.  P primitives, N nodes.
 
-    prim_data: float64 (P,9) in slot order: triangles (v0, e1, e2), spheres (c, r, 0…).
-    prim_index: int32 (P,) primitive id of each slot.  prim_slot: int32 (P,) the inverse.
+    prim_data: float64 (G,9,4), G packets of LANES primitives: rows v0, e1, e2 (x, y, z
+    each) of a triangle packet, rows c, r of a sphere packet; unused lanes are NaN (every
+    test misses them).  prim_index: int32 (G,4) primitive id of each lane, −1 if unused.
+    prim_slot: int32 (P,) where primitive id p is stored: packet·LANES + lane.
     tri_normals: float64 (T,9) per-corner unit normals n0, n1, n2 by triangle id.
     material: int32 (P,) material id by primitive id.
     node_box: float32 (R,8,4), one 128-byte record per 4-wide node: planes 0–5 (lo x, y,
     z, hi x, y, z) of its four children's boxes, rounded outwards; an unused child has
     an empty box (lo = +inf, hi = −inf).  node_link: int32 (R,8,4), the same memory:
-    [r, 6, j] is child j's record (or its leaf's first slot), [r, 7, j] is −1 for a
-    record or the leaf's slot count.  Record 0 is the root.
+    [r, 6, j] is child j's record (or its leaf's first packet), [r, 7, j] is −1 for a
+    record or the leaf's packet count.  Record 0 is the root.
     n_tri: T.  n_nodes, depth: nodes and levels below the root of the binary tree the
     split rule built (the 4-wide records are that tree collapsed).
     """
@@ -95,7 +100,7 @@ class Accel(NamedTuple):
 
     @property
     def n_prims(self) -> int:
-        return int(self.prim_index.shape[0])
+        return int(self.prim_slot.shape[0])
 
     @property
     def n_records(self) -> int:
@@ -272,7 +277,7 @@ def _build(pmin, pmax, cent, method, max_leaf):
     """Binary BVH over P primitive boxes, nodes depth first with siblings side by side.
 
     Returns (order, bounds (N,6), child (N,), count (N,), depth): an interior node has
-    count −1 and children child, child+1; a leaf holds slots child..child+count−1."""
+    count −1 and children child, child+1; a leaf holds order[child:child+count]."""
     n_prim = pmin.shape[0]
     order = np.arange(n_prim).astype(np.int32)
     cap = max(2 * n_prim - 1, 1)
@@ -369,11 +374,39 @@ def _collapse(bounds, child, count, box, link):
     return n_rec
 
 
-def _aligned_records(n: int) -> np.ndarray:
-    """A float32 (n,8,4) array starting on a 64-byte boundary: a record is 2 cache lines."""
-    raw = np.empty(n * 32 + 16, np.float32)
-    skip = (-raw.ctypes.data % 64) // 4
-    return raw[skip:skip + n * 32].reshape(n, 8, 4)
+@njit(cache=True)
+def _pack(order, child, count, n_tri, rows, data, index, slot):
+    """Store each leaf's primitives (order[child:child+count]) as packets in data/index,
+    triangles first, and make its link (first packet, packet count).  Returns the number
+    of packets."""
+    g = 0
+    for node in range(child.shape[0]):
+        if count[node] < 0:
+            continue
+        start, end, first = child[node], child[node] + count[node], g
+        for spheres in (False, True):
+            lane = LANES
+            for i in range(start, end):
+                p = order[i]
+                if (p >= n_tri) != spheres:
+                    continue
+                if lane == LANES:
+                    g, lane = g + 1, 0
+                data[g - 1, :, lane] = rows[p]
+                index[g - 1, lane] = p
+                slot[p] = (g - 1) * LANES + lane
+                lane += 1
+        child[node], count[node] = first, g - first
+    return g
+
+
+def _aligned(shape: tuple[int, ...], dtype) -> np.ndarray:
+    """An empty array starting on a 64-byte boundary (a cache line)."""
+    dtype = np.dtype(dtype)
+    n = int(np.prod(shape))
+    raw = np.empty(n + 64 // dtype.itemsize, dtype)
+    skip = (-raw.ctypes.data % 64) // dtype.itemsize
+    return raw[skip:skip + n].reshape(shape)
 
 
 def build_accel(scene: Scene, method: str = "sah", max_leaf_size: int = 4) -> Accel:
@@ -393,14 +426,18 @@ def build_accel(scene: Scene, method: str = "sah", max_leaf_size: int = 4) -> Ac
     cent = 0.5 * (pmin + pmax)
     order, bounds, child, count, depth = _build(pmin, pmax, cent, METHODS[method],
                                                 int(max_leaf_size))
-    box = _aligned_records(max(bounds.shape[0] // 2, 1))
+    n_prim = order.shape[0]
+    packets = _aligned((max(n_prim, 1), TRI_WIDTH, LANES), np.float64)
+    packets[:] = np.nan
+    index = np.full((max(n_prim, 1), LANES), -1, np.int32)
+    slot = np.empty(n_prim, np.int32)
+    n_packets = _pack(order, child, count, n_tri, data, packets, index, slot)
+    box = _aligned((max(bounds.shape[0] // 2, 1), 8, 4), np.float32)  # 2 cache lines each
     link = box.view(np.int32)
     n_rec = _collapse(bounds, child, count, box, link)
-    slot = np.empty_like(order)
-    slot[order] = np.arange(order.shape[0], dtype=np.int32)
     return Accel(
-        prim_data=np.ascontiguousarray(data[order]),
-        prim_index=order,
+        prim_data=packets[:n_packets],
+        prim_index=index[:n_packets],
         prim_slot=slot,
         tri_normals=np.ascontiguousarray(scene.tri_normals.reshape(n_tri, 9), np.float64),
         material=np.ascontiguousarray(
@@ -417,7 +454,7 @@ def build_accel(scene: Scene, method: str = "sah", max_leaf_size: int = 4) -> Ac
 
 
 @intrinsic
-def _stack_array(typingctx, dtype, size):
+def stack_array(typingctx, dtype, size):
     """A fixed-size scratch array on the native stack: a pointer to `size` (a literal)
     items of `dtype`, for `carray`.  Saves a heap allocation per ray."""
     if not isinstance(size, types.IntegerLiteral):
@@ -445,6 +482,48 @@ def _splat(builder: ir.IRBuilder, vec_type: ir.VectorType, x: ir.Value) -> ir.Va
     return vec
 
 
+def _slab_lanes(context, builder, sig, args):
+    """The slab test of _slab4 / _slab4_hits: (entry distances, hit) as <4 x double> and
+    <4 x i1> for the four children of record args[1]."""
+    aryty = sig.args[0]
+    ary = context.make_array(aryty)(context, builder, value=args[0])
+    shape = cgutils.unpack_tuple(builder, ary.shape)
+    strides = cgutils.unpack_tuple(builder, ary.strides)
+    intp = context.get_value_type(types.intp)
+
+    def index(k):
+        return context.cast(builder, args[k], sig.args[k], types.intp)
+
+    cur_i = index(1)
+    near = [index(2), index(3), index(4)]
+    far = [builder.sub(ir.Constant(intp, 3 + 2 * a), near[a]) for a in range(3)]
+    f4 = ir.VectorType(ir.FloatType(), 4)
+    d4 = ir.VectorType(ir.DoubleType(), 4)
+
+    def plane(p):
+        ptr = cgutils.get_item_pointer2(context, builder, ary.data, shape, strides,
+                                        aryty.layout, [cur_i, p, ir.Constant(intp, 0)])
+        return builder.fpext(builder.load(ptr, typ=f4, align=4), d4)
+
+    def splat(x):
+        return _splat(builder, d4, x)
+
+    org = [splat(args[5]), splat(args[6]), splat(args[7])]
+    inv = [splat(args[8]), splat(args[9]), splat(args[10])]
+    tn = splat(args[11])
+    tf = splat(ir.Constant(ir.DoubleType(), math.inf))
+    for a in range(3):
+        t = builder.fmul(builder.fsub(plane(near[a]), org[a]), inv[a])
+        tn = builder.select(builder.fcmp_ordered(">", t, tn), t, tn)
+        t = builder.fmul(builder.fsub(plane(far[a]), org[a]), inv[a])
+        tf = builder.select(builder.fcmp_ordered("<", t, tf), t, tf)
+    tf = builder.fmul(tf, splat(ir.Constant(ir.DoubleType(), _FAR_PAD)))
+    tmax_v = splat(args[12])
+    tf = builder.select(builder.fcmp_ordered("<", tmax_v, tf), tmax_v, tf)
+    tn = builder.fmul(tn, splat(ir.Constant(ir.DoubleType(), _NEAR_PAD)))
+    return tn, builder.fcmp_ordered("<=", tn, tf)
+
+
 @intrinsic
 def _slab4(typingctx, nb, cur, nx, ny, nz, ox, oy, oz, ix, iy, iz, tmin, tmax):
     """Slab test of the four children of record `cur`, as 4-wide vector code.
@@ -463,43 +542,7 @@ def _slab4(typingctx, nb, cur, nx, ny, nz, ox, oy, oz, ix, iy, iz, tmin, tmax):
     sig = ret(nb, cur, nx, ny, nz, ox, oy, oz, ix, iy, iz, tmin, tmax)
 
     def codegen(context, builder, sig, args):
-        aryty = sig.args[0]
-        ary = context.make_array(aryty)(context, builder, value=args[0])
-        shape = cgutils.unpack_tuple(builder, ary.shape)
-        strides = cgutils.unpack_tuple(builder, ary.strides)
-        intp = context.get_value_type(types.intp)
-
-        def index(k):
-            return context.cast(builder, args[k], sig.args[k], types.intp)
-
-        cur_i = index(1)
-        near = [index(2), index(3), index(4)]
-        far = [builder.sub(ir.Constant(intp, 3 + 2 * a), near[a]) for a in range(3)]
-        f4 = ir.VectorType(ir.FloatType(), 4)
-        d4 = ir.VectorType(ir.DoubleType(), 4)
-
-        def plane(p):
-            ptr = cgutils.get_item_pointer2(context, builder, ary.data, shape, strides,
-                                            aryty.layout, [cur_i, p, ir.Constant(intp, 0)])
-            return builder.fpext(builder.load(ptr, typ=f4, align=4), d4)
-
-        def splat(x):
-            return _splat(builder, d4, x)
-
-        org = [splat(args[5]), splat(args[6]), splat(args[7])]
-        inv = [splat(args[8]), splat(args[9]), splat(args[10])]
-        tn = splat(args[11])
-        tf = splat(ir.Constant(ir.DoubleType(), math.inf))
-        for a in range(3):
-            t = builder.fmul(builder.fsub(plane(near[a]), org[a]), inv[a])
-            tn = builder.select(builder.fcmp_ordered(">", t, tn), t, tn)
-            t = builder.fmul(builder.fsub(plane(far[a]), org[a]), inv[a])
-            tf = builder.select(builder.fcmp_ordered("<", t, tf), t, tf)
-        tf = builder.fmul(tf, splat(ir.Constant(ir.DoubleType(), _FAR_PAD)))
-        tmax_v = splat(args[12])
-        tf = builder.select(builder.fcmp_ordered("<", tmax_v, tf), tmax_v, tf)
-        tn = builder.fmul(tn, splat(ir.Constant(ir.DoubleType(), _NEAR_PAD)))
-        hit = builder.fcmp_ordered("<=", tn, tf)
+        tn, hit = _slab_lanes(context, builder, sig, args)
         # stack offset of each lane: a hit child's is the number of hit children farther
         # than it (ties broken by lane), so the nearest ends on top; a missed child's is
         # past the top (n_hit + lane), where later pushes overwrite it
@@ -526,8 +569,95 @@ def _slab4(typingctx, nb, cur, nx, ny, nz, ox, oy, oz, ix, iy, iz, tmin, tmax):
 
 
 @intrinsic
+def _slab4_hits(typingctx, nb, cur, nx, ny, nz, ox, oy, oz, ix, iy, iz, tmin, tmax):
+    """`_slab4`'s test alone: bit j is set when the ray enters child j's box."""
+    sig = types.int64(nb, cur, nx, ny, nz, ox, oy, oz, ix, iy, iz, tmin, tmax)
+
+    def codegen(context, builder, sig, args):
+        hit = _slab_lanes(context, builder, sig, args)[1]
+        return builder.zext(builder.bitcast(hit, ir.IntType(4)), ir.IntType(64))
+
+    return sig, codegen
+
+
+@intrinsic
+def _tri4(typingctx, data, g, ox, oy, oz, dx, dy, dz, tmin, tmax):
+    """Möller–Trumbore of packet g's four triangles, as <4 x double> vector code.
+
+    Each lane evaluates exactly the expressions of renderer.intersect.ray_triangle, in
+    the same order and with the same comparisons (ordered, so that NaN fails them), so a
+    lane hits where the scalar test hits, with the same t, b1, b2 bit for bit
+    (tests/test_bvh.py checks this).  The scalar test's early exits become one mask.
+    Returns (mask, (t0…t3), (b1 of each lane), (b2 of each lane)): bit j of mask is set
+    when lane j hits within [tmin, tmax]; the other lanes' values are meaningless."""
+    f64, i64 = types.float64, types.int64
+    quad = types.UniTuple(f64, LANES)
+    sig = types.Tuple((i64, quad, quad, quad))(data, g, ox, oy, oz, dx, dy, dz, tmin, tmax)
+
+    def codegen(context, builder, sig, args):
+        aryty = sig.args[0]
+        ary = context.make_array(aryty)(context, builder, value=args[0])
+        shape = cgutils.unpack_tuple(builder, ary.shape)
+        strides = cgutils.unpack_tuple(builder, ary.strides)
+        intp = context.get_value_type(types.intp)
+        g_i = context.cast(builder, args[1], sig.args[1], types.intp)
+        d4 = ir.VectorType(ir.DoubleType(), LANES)
+
+        def row(r):
+            ptr = cgutils.get_item_pointer2(context, builder, ary.data, shape, strides,
+                                            aryty.layout, [g_i, ir.Constant(intp, r),
+                                                           ir.Constant(intp, 0)])
+            return builder.load(builder.bitcast(ptr, d4.as_pointer()), align=8)
+
+        def splat(x):
+            return _splat(builder, d4, x)
+
+        mul, sub, add = builder.fmul, builder.fsub, builder.fadd
+
+        def cmp(op, a, b):
+            return builder.fcmp_ordered(op, a, b)
+
+        v0x, v0y, v0z, e1x, e1y, e1z, e2x, e2y, e2z = (row(r) for r in range(9))
+        ox_, oy_, oz_, dx_, dy_, dz_, tmin_, tmax_ = (splat(a) for a in args[2:])
+        zero = ir.Constant(d4, [0.0] * LANES)
+        one = ir.Constant(d4, [1.0] * LANES)
+        inf = ir.Constant(d4, [math.inf] * LANES)
+        px = sub(mul(dy_, e2z), mul(dz_, e2y))
+        py = sub(mul(dz_, e2x), mul(dx_, e2z))
+        pz = sub(mul(dx_, e2y), mul(dy_, e2x))
+        det = add(add(mul(e1x, px), mul(e1y, py)), mul(e1z, pz))
+        ok = builder.fcmp_unordered("!=", det, zero)  # the scalar test's `det == 0.0` exit
+        inv = builder.fdiv(one, det)
+        fabs = cgutils.get_or_insert_function(builder.module, ir.FunctionType(d4, [d4]),
+                                              f"llvm.fabs.v{LANES}f64")
+        ok = builder.and_(ok, cmp("<", builder.call(fabs, [inv]), inf))
+        tx, ty, tz = sub(ox_, v0x), sub(oy_, v0y), sub(oz_, v0z)
+        b1 = mul(add(add(mul(tx, px), mul(ty, py)), mul(tz, pz)), inv)
+        ok = builder.and_(ok, builder.and_(cmp(">=", b1, zero), cmp("<=", b1, one)))
+        qx = sub(mul(ty, e1z), mul(tz, e1y))
+        qy = sub(mul(tz, e1x), mul(tx, e1z))
+        qz = sub(mul(tx, e1y), mul(ty, e1x))
+        b2 = mul(add(add(mul(dx_, qx), mul(dy_, qy)), mul(dz_, qz)), inv)
+        ok = builder.and_(ok, builder.and_(cmp(">=", b2, zero), cmp("<=", add(b1, b2), one)))
+        t = mul(add(add(mul(e2x, qx), mul(e2y, qy)), mul(e2z, qz)), inv)
+        ok = builder.and_(ok, builder.and_(cmp(">=", t, tmin_), cmp("<=", t, tmax_)))
+        ok = builder.and_(ok, cmp("<", t, inf))
+        mask = builder.zext(builder.bitcast(ok, ir.IntType(LANES)), ir.IntType(64))
+
+        def lanes(v):
+            items = [builder.extract_element(v, ir.Constant(ir.IntType(32), j))
+                     for j in range(LANES)]
+            return context.make_tuple(builder, quad, items)
+
+        return context.make_tuple(builder, sig.return_type,
+                                  [mask, lanes(t), lanes(b1), lanes(b2)])
+
+    return sig, codegen
+
+
+@intrinsic
 def _prefetch_child(typingctx, nb, data, ref, cnt):
-    """Ask the cache for a pushed child: record `ref` of nb when cnt < 0, else slot `ref`
+    """Ask the cache for a pushed child: record `ref` of nb when cnt < 0, else packet `ref`
     of data (two cache lines either way), so it is on its way from memory while nearer
     nodes are visited.  Branch-free, and a hint only: it never faults."""
     def codegen(context, builder, sig, args):
@@ -558,8 +688,8 @@ def _prefetch_child(typingctx, nb, data, ref, cnt):
 def _traverse(acc, ox, oy, oz, dx, dy, dz, tmin, tmax, shadow, counters):
     """Closest (or, with shadow, any) hit in [tmin, tmax]; returns (t, prim, b1, b2).
 
-    `cur` is the node being visited: a record (cnt −1) or a leaf's first slot (cnt its
-    size).  At a record all four child boxes are slab-tested; the hit ones are pushed
+    `cur` is the node being visited: a record (cnt −1) or a leaf's first packet (cnt
+    its packet count).  At a record all four child boxes are slab-tested; the hit ones are pushed
     and sorted so the nearest is popped first, and a pending node whose entry distance
     is beyond the closest hit so far is dropped when popped.  counters is None (that
     compiled variant has no counting code) or an int64 array to which (nodes visited,
@@ -572,27 +702,42 @@ def _traverse(acc, ox, oy, oz, dx, dy, dz, tmin, tmax, shadow, counters):
     ny = 4 if iy < 0 else 1
     nz = 5 if iz < 0 else 2
     best_t, best_prim, best_b1, best_b2 = tmax, -1, 0.0, 0.0
-    stack_ref = carray(_stack_array(np.int32, STACK), STACK)
-    stack_cnt = carray(_stack_array(np.int32, STACK), STACK)
-    stack_t = carray(_stack_array(np.float64, STACK), STACK)
+    stack_ref = carray(stack_array(np.int32, STACK), STACK)
+    stack_cnt = carray(stack_array(np.int32, STACK), STACK)
+    stack_t = carray(stack_array(np.float64, STACK), STACK)
     sp, cur, cnt = 0, 0, -1
     while True:
         if counters is not None:
             counters[0] += 1
         if cnt >= 0:
             if counters is not None:
-                counters[1] += cnt
-            for k in range(cur, cur + cnt):
-                pid = index[k]
-                if pid < n_tri:
-                    h, t, b1, b2 = ray_triangle(data, k, ox, oy, oz, dx, dy, dz, tmin, best_t)
+                for g in range(cur, cur + cnt):
+                    for j in range(LANES):
+                        counters[1] += index[g, j] >= 0
+            for g in range(cur, cur + cnt):
+                if index[g, 0] < n_tri:
+                    mask, ts, b1s, b2s = _tri4(data, g, ox, oy, oz, dx, dy, dz, tmin, best_t)
+                    if mask == 0:
+                        continue
+                    # the lanes in order, as the scalar test would take them one by one
+                    # with tmax = best_t: the nearest hit, equal t to the smaller id
+                    for j in range(LANES):
+                        pid, t = index[g, j], ts[j]
+                        if mask >> j & 1 and (t < best_t or t == best_t and (
+                                best_prim < 0 or pid < best_prim)):
+                            best_t, best_prim, best_b1, best_b2 = t, pid, b1s[j], b2s[j]
                 else:
-                    h, t = ray_sphere(data, k, ox, oy, oz, dx, dy, dz, tmin, best_t)
-                    b1 = b2 = 0.0
-                if h and (t < best_t or best_prim < 0 or pid < best_prim):
-                    best_t, best_prim, best_b1, best_b2 = t, pid, b1, b2
-                    if shadow:
-                        return best_t, best_prim, best_b1, best_b2
+                    for j in range(LANES):
+                        pid = index[g, j]
+                        if pid < 0:
+                            break
+                        h, t = ray_sphere_at(data[g, 0, j], data[g, 1, j], data[g, 2, j],
+                                             data[g, 3, j], ox, oy, oz, dx, dy, dz, tmin,
+                                             best_t)
+                        if h and (t < best_t or best_prim < 0 or pid < best_prim):
+                            best_t, best_prim, best_b1, best_b2 = t, pid, 0.0, 0.0
+                if shadow and best_prim >= 0:
+                    return best_t, best_prim, best_b1, best_b2
         else:
             n_hit, p0, p1, p2, p3, t0, t1, t2, t3 = _slab4(
                 nb, cur, nx, ny, nz, ox, oy, oz, ix, iy, iz, tmin, best_t)
@@ -621,6 +766,80 @@ def _traverse(acc, ox, oy, oz, dx, dy, dz, tmin, tmax, shadow, counters):
     if best_prim < 0:
         return math.inf, -1, 0.0, 0.0
     return best_t, best_prim, best_b1, best_b2
+
+
+@njit(cache=True, inline="always")
+def _ray_mask(hits, j):
+    """Bit r set when bit j of ray r's 4-bit child mask is set (hits = ray r's mask at
+    bits 4r…4r+3): the rays that enter child j."""
+    x = hits >> j & 0x1111
+    return (x | x >> 3 | x >> 6 | x >> 9) & 0xF
+
+
+@njit(cache=True, inline="always")
+def any_hit4(acc, ox, oy, oz, dxs, dys, dzs, tmin, tmaxs, live):
+    """Shadow rays from one origin in up to four directions (dxs[r], dys[r], dzs[r]) with
+    their own tmax: bit r of the result is set when ray r (a bit of `live`) hits
+    anything in [tmin, tmaxs[r]] — `any_hit` of each, exactly.
+
+    The rays go down the tree together: a record's children are entered by the rays
+    whose slab test they pass (each child carries that mask on the stack), and a leaf's
+    primitives are tested against each of its live rays.  Testing a ray against a
+    primitive its own traversal would have culled never changes whether it is occluded,
+    and no primitive it hits is culled, so the answer is the single-ray one.  What one
+    shadow ray costs, mostly latency (divisions, the slab test, the stack), is spread
+    over the four."""
+    nb, links = acc.node_box, acc.node_link
+    data, index, n_tri = acc.prim_data, acc.prim_index, acc.n_tri
+    ixs = (_inverse(dxs[0]), _inverse(dxs[1]), _inverse(dxs[2]), _inverse(dxs[3]))
+    iys = (_inverse(dys[0]), _inverse(dys[1]), _inverse(dys[2]), _inverse(dys[3]))
+    izs = (_inverse(dzs[0]), _inverse(dzs[1]), _inverse(dzs[2]), _inverse(dzs[3]))
+    stack_ref = carray(stack_array(np.int32, STACK), STACK)
+    stack_cnt = carray(stack_array(np.int32, STACK), STACK)
+    stack_rays = carray(stack_array(np.int32, STACK), STACK)
+    hit = 0
+    sp, cur, cnt, rays = 0, 0, -1, live
+    while True:
+        rays &= ~hit
+        if rays != 0 and cnt >= 0:
+            for g in range(cur, cur + cnt):
+                if index[g, 0] < n_tri:
+                    for r in range(4):
+                        if rays >> r & 1 and _tri4(data, g, ox, oy, oz, dxs[r], dys[r],
+                                                   dzs[r], tmin, tmaxs[r])[0] != 0:
+                            hit |= 1 << r
+                else:
+                    for j in range(LANES):
+                        if index[g, j] < 0:
+                            break
+                        for r in range(4):
+                            if rays >> r & 1 and ray_sphere_at(
+                                    data[g, 0, j], data[g, 1, j], data[g, 2, j],
+                                    data[g, 3, j], ox, oy, oz, dxs[r], dys[r], dzs[r],
+                                    tmin, tmaxs[r])[0]:
+                                hit |= 1 << r
+                rays &= ~hit
+                if rays == 0:
+                    break
+            if live & ~hit == 0:
+                return hit
+        elif rays != 0:
+            hits = 0
+            for r in range(4):
+                if rays >> r & 1:
+                    hits |= _slab4_hits(nb, cur, 3 if ixs[r] < 0 else 0,
+                                        4 if iys[r] < 0 else 1, 5 if izs[r] < 0 else 2,
+                                        ox, oy, oz, ixs[r], iys[r], izs[r], tmin,
+                                        tmaxs[r]) << 4 * r
+            for j in range(4):
+                m = _ray_mask(hits, j)
+                ref, cnt_j = links[cur, 6, j], links[cur, 7, j]
+                stack_ref[sp], stack_cnt[sp], stack_rays[sp] = ref, cnt_j, m
+                sp += m != 0
+        if sp == 0:
+            return hit
+        sp -= 1
+        cur, cnt, rays = stack_ref[sp], stack_cnt[sp], stack_rays[sp]
 
 
 @njit(cache=True, inline="always")
@@ -658,8 +877,9 @@ def hit_normal(acc, prim, b1, b2, px, py, pz):
         nz = b0 * n[prim, 2] + b1 * n[prim, 5] + b2 * n[prim, 8]
     else:
         k = acc.prim_slot[prim]
+        g, j = k // LANES, k % LANES
         d = acc.prim_data
-        nx, ny, nz = px - d[k, 0], py - d[k, 1], pz - d[k, 2]
+        nx, ny, nz = px - d[g, 0, j], py - d[g, 1, j], pz - d[g, 2, j]
     ln = math.sqrt(nx * nx + ny * ny + nz * nz)
     if ln == 0.0:
         return 0.0, 0.0, 0.0
@@ -671,13 +891,14 @@ def geometric_normal(acc, prim, px, py, pz):
     """Unit geometric normal: e1 × e2 of the triangle (its winding decides the side), or
     the sphere's outward normal."""
     k = acc.prim_slot[prim]
+    g, j = k // LANES, k % LANES
     d = acc.prim_data
     if prim < acc.n_tri:
-        nx = d[k, 4] * d[k, 8] - d[k, 5] * d[k, 7]
-        ny = d[k, 5] * d[k, 6] - d[k, 3] * d[k, 8]
-        nz = d[k, 3] * d[k, 7] - d[k, 4] * d[k, 6]
+        nx = d[g, 4, j] * d[g, 8, j] - d[g, 5, j] * d[g, 7, j]
+        ny = d[g, 5, j] * d[g, 6, j] - d[g, 3, j] * d[g, 8, j]
+        nz = d[g, 3, j] * d[g, 7, j] - d[g, 4, j] * d[g, 6, j]
     else:
-        nx, ny, nz = px - d[k, 0], py - d[k, 1], pz - d[k, 2]
+        nx, ny, nz = px - d[g, 0, j], py - d[g, 1, j], pz - d[g, 2, j]
     ln = math.sqrt(nx * nx + ny * ny + nz * nz)
     if ln == 0.0:
         return 0.0, 0.0, 0.0

@@ -40,9 +40,10 @@ from __future__ import annotations
 
 import math
 
-from numba import njit, uint64
+import numpy as np
+from numba import carray, njit, uint64
 
-from renderer.accel import any_hit, closest_hit, hit_normal, prim_material
+from renderer.accel import any_hit, any_hit4, closest_hit, hit_normal, prim_material, stack_array
 from renderer.bsdf import C_EMIT, C_KIND, bsdf_f, bsdf_sample, is_delta
 from renderer.lights import L_N, L_RAD, hit_area_light, is_delta_light, sample_light
 from renderer.rng import _INV_2_53, _K_DIM, _K_PIXEL, _K_SAMPLE, _K_SEED, _S11, _mix
@@ -88,12 +89,26 @@ def trace(acc, has_prims, lt, area_idx, ox, oy, oz, dx, dy, dz, tmin, tmax):
 
 
 @njit(cache=True)
-def occluded(acc, has_prims, lt, area_idx, ox, oy, oz, dx, dy, dz, tmin, tmax) -> bool:
-    """Shadow ray: is anything (primitive or area light) in [tmin, tmax]?"""
-    for k in range(area_idx.shape[0]):
-        if hit_area_light(lt, area_idx[k], ox, oy, oz, dx, dy, dz, tmin, tmax) >= 0.0:
-            return True
-    return has_prims and any_hit(acc, ox, oy, oz, dx, dy, dz, tmin, tmax)
+def occluded(acc, has_prims, lt, area_idx, ox, oy, oz, dxs, dys, dzs, tmin, tmaxs, live):
+    """Shadow rays from one point: bit r is set when ray r of `live` (direction dxs[r],
+    dys[r], dzs[r]) has anything, primitive or area light, in [tmin, tmaxs[r]]."""
+    hit = 0
+    for r in range(4):
+        if live >> r & 1:
+            for k in range(area_idx.shape[0]):
+                if hit_area_light(lt, area_idx[k], ox, oy, oz, dxs[r], dys[r], dzs[r],
+                                  tmin, tmaxs[r]) >= 0.0:
+                    hit |= 1 << r
+                    break
+    live &= ~hit
+    if live == 0 or not has_prims:
+        return hit
+    if live & (live - 1) == 0:  # one ray: the single-ray traversal is cheaper
+        r = 0 if live == 1 else 1 if live == 2 else 2 if live == 4 else 3
+        if any_hit(acc, ox, oy, oz, dxs[r], dys[r], dzs[r], tmin, tmaxs[r]):
+            hit |= live
+        return hit
+    return hit | any_hit4(acc, ox, oy, oz, dxs, dys, dzs, tmin, tmaxs, live)
 
 
 @njit(cache=True)
@@ -122,33 +137,52 @@ def direct_importance(acc, has_prims, mt, lt, area_idx, ns_area, eps, m,
                       wox, woy, woz, stream, dim):
     """`estimate_direct_lighting_importance`: ns_area samples of every non-delta light,
     one of every delta light, each weighted f·L·cos θ/pdf and kept if its shadow ray
-    (tmin = eps, tmax = dist − eps) is clear.  Returns (r, g, b, shadow_rays, dim)."""
+    (tmin = eps, tmax = dist − eps) is clear.  Returns (r, g, b, shadow_rays, dim).
+
+    The samples of a light go in groups of four: four are drawn, then their shadow rays
+    are traced together (`occluded`), then the unoccluded ones are added in sample order,
+    so the sums are those of one sample at a time, bit for bit."""
     lr = lg = lb = 0.0
     shadow = 0
+    # per sample of a group: direction, tmax, contribution if unoccluded
+    wxs, wys, wzs, tms, crs, cgs, cbs = carray(stack_array(np.float64, 28), (7, 4))
+    wxs[:], wys[:], wzs[:], tms[:] = 0.0, 0.0, 0.0, 0.0
     for i in range(lt.shape[0]):
         ns = 1 if is_delta_light(int(lt[i, 0])) else ns_area
         sr = sg = sb = 0.0
-        for _ in range(ns):
-            u1 = draw(stream, dim)
-            u2 = draw(stream, dim + 1)
-            dim += 2
-            wx, wy, wz, dist, pdf, er, eg, eb = sample_light(lt, i, px, py, pz, u1, u2)
-            if pdf <= 0.0 or (er == 0.0 and eg == 0.0 and eb == 0.0):
+        for first in range(0, ns, 4):
+            live = 0
+            for r in range(min(4, ns - first)):
+                u1 = draw(stream, dim)
+                u2 = draw(stream, dim + 1)
+                dim += 2
+                wx, wy, wz, dist, pdf, er, eg, eb = sample_light(lt, i, px, py, pz, u1, u2)
+                if pdf <= 0.0 or (er == 0.0 and eg == 0.0 and eb == 0.0):
+                    continue
+                wix, wiy, wiz = to_local(wx, wy, wz, tx, ty, tz, bx, by, bz, nx, ny, nz)
+                if wiz <= 0.0:
+                    continue
+                fr, fg, fb = bsdf_f(mt, m, wox, woy, woz, wix, wiy, wiz)
+                if fr == 0.0 and fg == 0.0 and fb == 0.0:
+                    continue
+                s = wiz / pdf
+                live |= 1 << r
+                wxs[r], wys[r], wzs[r], tms[r] = wx, wy, wz, dist - eps
+                crs[r], cgs[r], cbs[r] = fr * er * s, fg * eg * s, fb * eb * s
+            if live == 0:
                 continue
-            wix, wiy, wiz = to_local(wx, wy, wz, tx, ty, tz, bx, by, bz, nx, ny, nz)
-            if wiz <= 0.0:
-                continue
-            fr, fg, fb = bsdf_f(mt, m, wox, woy, woz, wix, wiy, wiz)
-            if fr == 0.0 and fg == 0.0 and fb == 0.0:
-                continue
-            shadow += 1
-            if occluded(acc, has_prims, lt, area_idx, px, py, pz, wx, wy, wz, eps,
-                        dist - eps):
-                continue
-            s = wiz / pdf
-            sr += fr * er * s
-            sg += fg * eg * s
-            sb += fb * eb * s
+            blocked = occluded(acc, has_prims, lt, area_idx, px, py, pz,
+                               (wxs[0], wxs[1], wxs[2], wxs[3]),
+                               (wys[0], wys[1], wys[2], wys[3]),
+                               (wzs[0], wzs[1], wzs[2], wzs[3]), eps,
+                               (tms[0], tms[1], tms[2], tms[3]), live)
+            for r in range(4):
+                if live >> r & 1:
+                    shadow += 1
+                    if not blocked >> r & 1:
+                        sr += crs[r]
+                        sg += cgs[r]
+                        sb += cbs[r]
         lr += sr / ns
         lg += sg / ns
         lb += sb / ns

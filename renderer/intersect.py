@@ -79,7 +79,13 @@ def ray_sphere(data, k, ox, oy, oz, dx, dy, dz, tmin, tmax):
     vector from the centre to the line's closest point, computed relative to the centre;
     the two roots come from q = b' + sign(b')·√disc as c/q and q/a, so neither subtracts
     nearly equal numbers.  The nearer root inside [tmin, tmax] wins (CS184 order)."""
-    cx, cy, cz, r = data[k, 0], data[k, 1], data[k, 2], data[k, 3]
+    return ray_sphere_at(data[k, 0], data[k, 1], data[k, 2], data[k, 3],
+                         ox, oy, oz, dx, dy, dz, tmin, tmax)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def ray_sphere_at(cx, cy, cz, r, ox, oy, oz, dx, dy, dz, tmin, tmax):
+    """`ray_sphere` of the sphere (cx, cy, cz, r), wherever its table stores it."""
     fx, fy, fz = ox - cx, oy - cy, oz - cz
     a = dx * dx + dy * dy + dz * dz
     if a == 0.0:

@@ -11,10 +11,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from conftest import cs184_scene
+from numba import njit, prange
 
 from renderer.accel import (
     MAX_DEPTH,
     any_hit,
+    any_hit4,
     build_accel,
     closest_hit,
     geometric_normal,
@@ -79,7 +81,8 @@ def coincident_centroids():
 def assert_matches_brute_force(scene, n_rays=N_RAYS, seed=1, trees=TREES, tmin=0.0,
                                tmax=np.inf):
     o, d = random_rays(scene, n_rays, seed)
-    t_ref, p_ref = trace_rays(build_accel(scene, "none"), o, d, tmin, tmax)
+    brute = build_accel(scene, "none")
+    t_ref, p_ref = trace_rays(brute, o, d, tmin, tmax)
     for method, leaf in trees:
         acc = build_accel(scene, method, leaf)
         t, p = trace_rays(acc, o, d, tmin, tmax)
@@ -88,7 +91,45 @@ def assert_matches_brute_force(scene, n_rays=N_RAYS, seed=1, trees=TREES, tmin=0
                                f"ray {bad[0]}: t {t[bad[0]]!r} vs {t_ref[bad[0]]!r}, "
                                f"prim {p[bad[0]]} vs {p_ref[bad[0]]}")
         assert np.array_equal(occluded(acc, o, d, tmin, tmax), p_ref >= 0)
+        assert_shadow_packets_match(acc, brute, o, d, tmin, tmax, seed)
     return t_ref, p_ref
+
+
+@njit(parallel=True)
+def _occluded4(acc, origins, dirs, tmin, tmaxs, live):
+    """any_hit4 on groups of four: ray 4i+r starts at origins[i], goes along dirs[4i+r]
+    up to tmaxs[4i+r], and is traced if bit r of live[i] is set."""
+    out = np.zeros(dirs.shape[0], np.bool_)
+    for i in prange(origins.shape[0]):
+        k = 4 * i
+        hit = any_hit4(acc, origins[i, 0], origins[i, 1], origins[i, 2],
+                       (dirs[k, 0], dirs[k + 1, 0], dirs[k + 2, 0], dirs[k + 3, 0]),
+                       (dirs[k, 1], dirs[k + 1, 1], dirs[k + 2, 1], dirs[k + 3, 1]),
+                       (dirs[k, 2], dirs[k + 1, 2], dirs[k + 2, 2], dirs[k + 3, 2]), tmin,
+                       (tmaxs[k], tmaxs[k + 1], tmaxs[k + 2], tmaxs[k + 3]), live[i])
+        for r in range(4):
+            out[k + r] = hit >> r & 1
+    return out
+
+
+def assert_shadow_packets_match(acc, brute, o, d, tmin, tmax, seed):
+    """any_hit4 (four rays from one origin, each with its own tmax, some not live) says
+    occluded exactly where the closest hit of brute force is within [tmin, tmax_r]."""
+    rng = np.random.default_rng(seed)
+    n = o.shape[0] // 4
+    origins = np.repeat(o[:n], 4, axis=0)
+    t_ref, _ = trace_rays(brute, origins, d[:4 * n], tmin, np.inf)
+    finite = np.isfinite(t_ref)
+    # tmax: where brute force hits (just before or at it), random, or the caller's
+    tmaxs = np.where(rng.random(4 * n) < 0.5, tmax, tmin + rng.exponential(1.0, 4 * n))
+    at_hit = finite & (rng.random(4 * n) < 0.3)
+    tmaxs[at_hit] = t_ref[at_hit]
+    live = rng.integers(0, 16, n)
+    got = _occluded4(acc, o[:n], d[:4 * n], tmin, tmaxs, live)
+    want = finite & (t_ref <= tmaxs) & ((np.repeat(live, 4) >> np.tile(np.arange(4), n)) & 1 == 1)
+    bad = np.flatnonzero(got != want)
+    assert bad.size == 0, (f"any_hit4: {bad.size} of {4 * n} rays differ, e.g. ray {bad[0]} "
+                           f"(tmax {tmaxs[bad[0]]!r}, brute-force t {t_ref[bad[0]]!r})")
 
 
 def test_soup_with_spheres_matches_brute_force():

@@ -40,7 +40,7 @@ from hypothesis.extra import numpy as hnp
 from hypothesis_profiles import examples
 from numba import njit
 
-from renderer.accel import _traverse, any_hit, build_accel, closest_hit
+from renderer.accel import _traverse, _tri4, any_hit, build_accel, closest_hit
 from renderer.intersect import ray_sphere, ray_triangle, sphere_rows, triangle_rows
 from renderer.scene import CameraSpec, empty_materials, make_lights, make_scene
 
@@ -832,6 +832,39 @@ ZERO_NUMERATOR_CASES = [
 @pytest.mark.parametrize("case", ZERO_NUMERATOR_CASES, ids=["equal corners", "along an edge"])
 def test_triangle_zero_numerator_hits(case):
     check_triangle(ray_triangle, case)
+
+
+@njit(cache=True)
+def _packet_test(packet, ox, oy, oz, dx, dy, dz, tmin, tmax):
+    mask, ts, b1s, b2s = _tri4(packet, 0, ox, oy, oz, dx, dy, dz, tmin, tmax)
+    return mask, np.array(ts), np.array(b1s), np.array(b2s)
+
+
+def _bits(x: float) -> int:
+    return int(np.float64(x).view(np.int64))
+
+
+@given(st.lists(triangle_cases(), min_size=1, max_size=4), st.integers(0, 3))
+@example([SUBNORMAL_SLIVER, *ZERO_NUMERATOR_CASES], 1)
+@settings(max_examples=examples(2))
+def test_packet_test_is_the_scalar_test(cases, which):
+    """renderer.accel's four-lane Möller–Trumbore is, lane for lane, ray_triangle: the
+    same hits, with t, b1, b2 equal to the last bit (−0 included), on one case's ray
+    against up to four triangles; unused lanes (NaN) never hit."""
+    ray = cases[which % len(cases)].ray
+    rows = triangle_rows(np.array([c.v for c in cases], np.float64))
+    packet = np.full((1, 9, 4), np.nan)
+    packet[0, :, :len(cases)] = rows.T
+    mask, ts, b1s, b2s = _packet_test(packet, *ray.o, *ray.d, ray.tmin, ray.tmax)
+    for j in range(4):
+        lane = (bool(mask >> j & 1),)
+        if lane[0]:
+            lane += tuple(_bits(x[j]) for x in (ts, b1s, b2s))
+        want = (False,)
+        if j < len(cases):
+            hit, t, b1, b2 = ray_triangle(rows, j, *ray.o, *ray.d, ray.tmin, ray.tmax)
+            want = (True, _bits(t), _bits(b1), _bits(b2)) if hit else (False,)
+        assert lane == want, f"lane {j} of {cases!r}, ray {ray!r}"
 
 
 @given(sphere_cases())
