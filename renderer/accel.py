@@ -883,7 +883,8 @@ def hit_normal(acc, prim, b1, b2, px, py, pz):
     ln = math.sqrt(nx * nx + ny * ny + nz * nz)
     if ln == 0.0:
         return 0.0, 0.0, 0.0
-    return nx / ln, ny / ln, nz / ln
+    inv = 1.0 / ln
+    return nx * inv, ny * inv, nz * inv
 
 
 @njit(cache=True)
@@ -902,7 +903,8 @@ def geometric_normal(acc, prim, px, py, pz):
     ln = math.sqrt(nx * nx + ny * ny + nz * nz)
     if ln == 0.0:
         return 0.0, 0.0, 0.0
-    return nx / ln, ny / ln, nz / ln
+    inv = 1.0 / ln
+    return nx * inv, ny * inv, nz * inv
 
 
 # ------------------------------------------------------------------- batch functions

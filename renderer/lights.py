@@ -93,7 +93,8 @@ def sample_light(lt, i, px, py, pz, u1, u2):
         dist = math.sqrt(d2)
         if dist == 0.0:
             return 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0
-        wx, wy, wz = dx / dist, dy / dist, dz / dist
+        inv = 1.0 / dist
+        wx, wy, wz = dx * inv, dy * inv, dz * inv
         cos_l = wx * lt[i, L_N] + wy * lt[i, L_N + 1] + wz * lt[i, L_N + 2]
         if cos_l >= 0.0:  # p is behind the light (or in its plane)
             return wx, wy, wz, dist, 0.0, 0.0, 0.0, 0.0
@@ -104,7 +105,8 @@ def sample_light(lt, i, px, py, pz, u1, u2):
         dist = math.sqrt(dx * dx + dy * dy + dz * dz)
         if dist == 0.0:
             return 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0
-        return (dx / dist, dy / dist, dz / dist, dist, 1.0,
+        inv = 1.0 / dist
+        return (dx * inv, dy * inv, dz * inv, dist, 1.0,
                 lt[i, L_RAD], lt[i, L_RAD + 1], lt[i, L_RAD + 2])
     if kind == LIGHT_DIRECTIONAL:
         return (-lt[i, L_DIR], -lt[i, L_DIR + 1], -lt[i, L_DIR + 2], math.inf, 1.0,
