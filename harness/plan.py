@@ -157,6 +157,24 @@ def reference_config(config: Config, spp: int) -> Config:
     return config.with_(spp=spp, adaptive_batch=0, seed=config.seed + REFERENCE_SEED)
 
 
+# The confirmation stage of a two-sample test (harness.pipeline.judge): a first-stage
+# rejection is re-tested at CONFIRM_FACTOR × the samples on both sides, under fresh seeds, and
+# only a rejection there too makes `biased`.  Unless both renders together would exceed
+# CONFIRM_BUDGET samples: then the verdict is `cannot tell`, with the spp that would decide.
+CONFIRM_FACTOR = 16
+CONFIRM_SEED = 2_000_029
+CONFIRM_BUDGET = 10**9
+
+
+def confirm_config(config: Config) -> Config:
+    """Our render that confirms a first-stage rejection of `config`: CONFIRM_FACTOR × its
+    samples (the adaptive batch too, so the stopping rule keeps its shape) under a seed no
+    first stage uses, so the second stage is independent of the first on our side."""
+    return config.with_(spp=config.spp * CONFIRM_FACTOR,
+                        adaptive_batch=config.adaptive_batch * CONFIRM_FACTOR,
+                        seed=config.seed + CONFIRM_SEED)
+
+
 def reference_spp(spp: int, requested: int | None = None, *, grading: bool = False) -> int:
     """The reference's samples per pixel for a render of `spp`, unless `requested`.
 

@@ -119,6 +119,7 @@ class BlockTest:
     p: np.ndarray
     p_adj: np.ndarray
     tested: np.ndarray
+    mask: np.ndarray | None = None  # (H,W) the pixels the blocks kept
 
     @property
     def n_tests(self) -> int:
@@ -231,4 +232,4 @@ def block_test(diff: np.ndarray, terms: Sequence[VarianceTerm], *, ref: np.ndarr
     p_adj = np.ones_like(p)
     p_adj[tested] = adjust_pvalues(p[tested], correction)
     return BlockTest(shape, block, alpha, correction, npix, diff_sum, var_sum, ref_sum,
-                     estimate, se, dof, p, p_adj, tested)
+                     estimate, se, dof, p, p_adj, tested, mask)

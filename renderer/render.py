@@ -36,7 +36,7 @@ from renderer.config import Config
 from renderer.integrator import draw, normal_color, path_radiance, sample_stream
 from renderer.lights import light_table
 from renderer.raygen import camera_array, camera_ray
-from renderer.result import RenderResult
+from renderer.result import LUMINANCE_MOMENTS, RenderResult
 from renderer.sampling import luminance
 from renderer.scene import LIGHT_AREA, Scene
 from renderer.semantics import COURSE
@@ -61,8 +61,12 @@ def _flag_set(typingctx, flag):
 @njit(cache=True, parallel=True, nogil=True)
 def _render_pixels(acc, has_prims, mt, lt, area_idx, cam, width, npix,
                    spp, batch, tol, max_depth, accumulate, roulette, hemisphere, ns_area,
-                   eps, seed, normals, course, out_sum, out_sq, out_count, out_stats, stop):
+                   eps, seed, normals, course, out_sum, out_sq, out_ymom, out_count, out_stats,
+                   stop):
     """Render pixels 0 … npix−1 (row-major, top row first) into the output arrays.
+
+    out_ymom: each pixel's Σ Y² and Σ Y³ of its samples' luminance, from which the tests
+    estimate how skewed a block mean is (harness.compare.block_skewness).
 
     course: the staff solution's roulette and stopping rule (`_checks` says when it tests).
     stop: renderer.cli.stop_flag(); once it is set every pixel stops at its next sample,
@@ -71,7 +75,7 @@ def _render_pixels(acc, has_prims, mt, lt, area_idx, cam, width, npix,
     for pix in prange(npix):
         row, col = pix // width, pix % width
         sr = sg = sb = qr = qg = qb = 0.0
-        s1 = s2 = 0.0
+        s1 = s2 = s3 = 0.0
         n = shadow = bounce = bad = 0
         for s in range(spp):
             if _flag_set(stop):
@@ -102,20 +106,21 @@ def _render_pixels(acc, has_prims, mt, lt, area_idx, cam, width, npix,
             qg += g * g
             qb += b * b
             n += 1
-            if batch > 0:
-                y = luminance(r, g, b)
-                s1 += y
-                s2 += y * y
-                if _checks(n, batch, course):
-                    mu = s1 / n
-                    var = max(0.0, (s2 - s1 * s1 / n) / (n - 1))
-                    if 1.96 * math.sqrt(var / n) <= tol * mu:
-                        break
+            y = luminance(r, g, b)
+            s1 += y
+            s2 += y * y
+            s3 += y * y * y
+            if batch > 0 and _checks(n, batch, course):
+                mu = s1 / n
+                var = max(0.0, (s2 - s1 * s1 / n) / (n - 1))
+                if 1.96 * math.sqrt(var / n) <= tol * mu:
+                    break
         stored = n
         if course and batch > 0 and n < spp and n > 1:
             stored = n - 1  # the staff's early stop: the sum of n samples over n − 1
         out_sum[pix, 0], out_sum[pix, 1], out_sum[pix, 2] = sr, sg, sb
         out_sq[pix, 0], out_sq[pix, 1], out_sq[pix, 2] = qr, qg, qb
+        out_ymom[pix, 0], out_ymom[pix, 1] = s2, s3
         out_count[pix] = stored
         out_stats[pix, STAT_CAMERA] = n + bad
         out_stats[pix, STAT_SHADOW] = shadow
@@ -171,6 +176,7 @@ def render(scene: Scene, config: Config, *, accel: Accel | None = None,
     npix = width * height
     out_sum = np.zeros((npix, 3))
     out_sq = np.zeros((npix, 3))
+    out_ymom = np.zeros((npix, 2))
     out_count = np.zeros(npix, np.int64)
     out_stats = np.zeros((npix, 4), np.int64)
     batch = config.adaptive_batch if config.adaptive else 0
@@ -178,7 +184,8 @@ def render(scene: Scene, config: Config, *, accel: Accel | None = None,
     params = (config.spp, batch, float(config.adaptive_tol), config.max_depth,
               config.accumulate, float(config.roulette), config.hemisphere,
               config.light_samples, scene_epsilon(scene), config.seed, shading == "normals",
-              config.semantics == COURSE, out_sum, out_sq, out_count, out_stats, stop_flag())
+              config.semantics == COURSE, out_sum, out_sq, out_ymom, out_count, out_stats,
+              stop_flag())
 
     threads_before = numba.get_num_threads()
     if config.threads:
@@ -205,7 +212,8 @@ def render(scene: Scene, config: Config, *, accel: Accel | None = None,
         min(config.threads, numba.config.NUMBA_NUM_THREADS),
     }
     count = out_count.reshape(height, width)
-    extra = {}
+    extra = {} if shading == "normals" else {
+        LUMINANCE_MOMENTS: out_ymom.reshape(height, width, 2)}
     if config.adaptive:
         extra["rate"] = count / float(config.spp)
     return RenderResult(out_sum.reshape(height, width, 3), out_sq.reshape(height, width, 3),

@@ -15,12 +15,18 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+# The extra image of our renders with each pixel's Σ Y² and Σ Y³ over its samples' Rec. 709
+# luminance Y (H,W,2): how skewed a pixel's noise is, which decides whether a normal-theory
+# test of a block mean is valid (harness.compare.block_skewness).  Mitsuba's references do
+# not carry it.
+LUMINANCE_MOMENTS = "luminance_moments"
+
 
 @dataclass
 class RenderResult:
     """sum, sum_sq: float64 (H,W,3) per-channel sums of sample values and their squares;
     count: (H,W) samples taken per pixel; stats: seconds, ray counts, M rays/s, NaN count…;
-    extra: optional named images (e.g. "normals")."""
+    extra: optional named images (the adaptive sample rate "rate", LUMINANCE_MOMENTS)."""
 
     sum: np.ndarray
     sum_sq: np.ndarray

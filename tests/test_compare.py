@@ -325,3 +325,103 @@ def test_error_maps_and_summary(tmp_path):
     assert d["verdict"] == "biased" and d["region"]["bbox"][3] <= 16
     same = compare.compare(render(mu, 64, 72), render(mu, 64, 73))
     assert same.verdict == "consistent" and same.summary().startswith("CONSISTENT")
+
+
+# --- heavy tails: the skewness rule and the two-stage verdict --------------------------------
+
+def from_samples(s: np.ndarray) -> RenderResult:
+    """A render from its samples (H,W,spp,3), with the luminance moments our renderer
+    records."""
+    y = compare.luminance(s)
+    moments = np.stack([(y**2).sum(axis=2), (y**3).sum(axis=2)], axis=-1)
+    return RenderResult(s.sum(axis=2), (s * s).sum(axis=2), np.full(s.shape[:2], s.shape[2]),
+                        extra={compare.LUMINANCE_MOMENTS: moments})
+
+
+def heavy(mu: np.ndarray, spp: int, seed: int, p: float = 2e-3) -> RenderResult:
+    """A firefly estimator: 0 most of the time, mu/p with probability p (E = mu, skewness
+    ≈ 1/√p per sample)."""
+    rng = np.random.default_rng(seed)
+    x = np.where(rng.random(mu.shape + (spp,)) < p, mu[..., None] / p, 0.0)
+    return from_samples(x[..., None] * ALBEDO)
+
+
+def exact_constant(value: np.ndarray, h: int = 16, w: int = 16) -> RenderResult:
+    """A reference with no noise at all."""
+    ref = constant(value, h, w, 1 << 20)
+    ref.sum_sq = ref.sum**2 / (1 << 20)
+    return ref
+
+
+def test_block_skewness_matches_the_sample_theory():
+    """An exponential pixel (skewness 2) at n samples has a mean of skewness 2/√n, a block
+    of P such pixels 2/√(nP); against an exact reference the rule sees about that."""
+    x = np.random.default_rng(3).exponential(1.0, (16, 16, 64))
+    cmp = compare.compare(from_samples(x[..., None] * ALBEDO), exact_constant(ALBEDO), block=8)
+    np.testing.assert_allclose(cmp.skewness, 2 / np.sqrt(64 * 64), rtol=0.3)
+
+
+@pytest.mark.parametrize("p", [5e-4, 2e-3])
+def test_heavy_tails_are_never_called_biased(p):
+    """A firefly estimator against an exact reference: a block that drew few fireflies reads
+    too dark with a tiny variance, and the plain t-test rejects far more often than α.  The
+    two stages of harness.pipeline.judge (a rejection re-tested at 16× the samples under
+    fresh seeds; there, a rejection made only of too-skewed blocks is `cannot tell`) call
+    none of 40 correct renders biased."""
+    mu = np.full((16, 16), 0.5)
+    exact = exact_constant(0.5 * ALBEDO)
+    first = [compare.compare(heavy(mu, 64, seed, p), exact, block=8, alpha=0.01)
+             for seed in range(40)]
+    rejected = [c for c in first if c.welch.reject]
+    assert len(rejected) >= 3   # α·40 = 0.4: the one-stage t-test is invalid here
+    for seed, c in enumerate(rejected):
+        c.confirmation = compare.compare(heavy(mu, 1024, 1000 + seed, p), exact, block=8,
+                                         alpha=0.01)
+    assert not any(c.verdict == "biased" for c in first), [c.summary() for c in rejected]
+
+
+def test_a_rejection_made_only_of_skewed_blocks_cannot_tell():
+    """A block whose mean is more skewed than SKEW_MAX is no evidence: a test whose every
+    rejected block is like that says `cannot tell` and the spp at which it could decide."""
+    mu = np.full((16, 16), 0.5)
+    exact = exact_constant(0.5 * ALBEDO)
+    told = [c for seed in range(40)
+            if (c := compare.compare(heavy(mu, 64, seed), exact, block=8)).welch.reject
+            and c.skewed_blocks[c.welch.rejected_blocks].all()]
+    assert told
+    c = told[0]
+    worst = float(np.abs(c.skewness[c.welch.rejected_blocks]).max())
+    assert c.verdict == "cannot tell"
+    assert c.needed_spp >= 64 * (worst / compare.SKEW_MAX) ** 2
+    assert "too skewed" in c.summary() and f"-s {c.needed_spp}" in c.summary()
+    assert c.to_dict()["verdict"] == "cannot tell"
+
+
+def test_the_skewness_rule_keeps_a_light_tailed_bias():
+    """Its companion: a 3% darker light-tailed render, moments recorded, is still
+    `biased`, and none of its blocks counts as skewed."""
+    mu = gradient(32, 32)
+    rng = np.random.default_rng(5)
+    x = mu[..., None] * (1 + 0.5 * rng.standard_normal(mu.shape + (64,)))
+    cmp = compare.compare(from_samples(0.97 * x[..., None] * ALBEDO), render(mu, 256, 6),
+                          block=8)
+    assert cmp.verdict == "biased", cmp.summary()
+    assert not cmp.skewed_blocks.any()
+
+
+def test_the_confirmation_decides_and_is_said():
+    """The two-stage verdict: a rejection is `biased` only when its confirmation rejects too;
+    a confirmation that does not makes it `consistent`, and the summary says both stages."""
+    mu = gradient(32, 32)
+    ref = render(mu, 1024, 1)
+    first = compare.compare(RenderResult(render(mu, 64, 2).sum * 0.9,
+                                         render(mu, 64, 2).sum_sq * 0.81,
+                                         np.full(mu.shape, 64)), ref, block=8)
+    assert first.verdict == "biased"
+    first.confirmation = compare.compare(render(mu, 1024, 3), ref, block=8)
+    assert first.verdict == "consistent"
+    assert first.summary().startswith("CONSISTENT after confirmation")
+    assert first.final is first.confirmation
+    first.confirmation = None
+    first.over_budget = 4096
+    assert first.verdict == "cannot tell" and "-s 4096" in first.summary()

@@ -19,10 +19,10 @@ import numpy as np
 import pytest
 from bias_injection import direct_without_cosine, scaled
 
-from harness.pipeline import SceneRun, render_ours, render_reference, run_config
+from harness.pipeline import SceneRun, judge, render_ours, run_config
 from harness.plan import DEPTHS, LIGHT_SWEEP, PRESETS
 from renderer.semantics import COURSE, PHYSICAL, SEMANTICS
-from scenes.make_scenes import bundled_scenes
+from scenes.make_scenes import bundled_scenes, course_scenes_dir
 
 SUITE_ALPHA = 0.01
 PRESET = PRESETS["ci"]
@@ -33,6 +33,11 @@ CONFIG_NAMES = (
     + ["depth_5_rr", "depth_100_rr", "adaptive"]
 )
 SCENES = {p.stem: p for p in bundled_scenes()}
+# Heavy-tailed estimators: light sampling of glossy spheres without MIS (a bounce off the
+# floor finds the light's reflection only through a rare light sample), and uniform
+# hemisphere sampling of glossy lobes.  A course scene, read where it lies.
+GLOSSY = course_scenes_dir() / "sky" / "CBspheres_microfacet_al_ag.dae"
+GLOSSY_CONFIGS = ("direct_light", "direct_hemisphere", "depth_2", "depth_5")
 
 
 @pytest.fixture(scope="session")
@@ -48,8 +53,19 @@ def plans(scene_runs):
 
 @pytest.fixture(scope="session")
 def gate_alpha(plans) -> float:
-    n = sum(len(p.configs) for p in plans.values())
+    n = sum(len(p.configs) for p in plans.values()) + len(GLOSSY_CONFIGS)
     return 1.0 - (1.0 - SUITE_ALPHA) ** (1.0 / n)
+
+
+@pytest.fixture(scope="session")
+def glossy_run():
+    if not GLOSSY.is_file():
+        pytest.skip(f"the course scenes are not at {GLOSSY.parent} (set CS184_SCENES)")
+    return SceneRun.load(GLOSSY, view=PRESET.view)
+
+
+def _glossy(run, name):
+    return {p.name: p for p in run.plan(PRESET).configs}[name]
 
 
 @pytest.fixture(scope="session")
@@ -71,13 +87,23 @@ def test_gate(semantics, scene_name, config_name, scene_runs, plans, gate_alpha,
     assert out.passed, f"{scene_name} {planned.config}: {out.comparison.summary()}"
 
 
+@pytest.mark.parametrize("config_name", GLOSSY_CONFIGS)
+def test_glossy_gate(config_name, glossy_run, gate_alpha, cache_dir):
+    """A heavy-tailed estimator is never called biased: the first rejection is confirmed at
+    16× the samples, and a confirmation made only of blocks too skewed for the t-test says
+    `cannot tell` (harness.pipeline.judge)."""
+    out = run_config(glossy_run, _glossy(glossy_run, config_name), PRESET,
+                     cache_dir=cache_dir, alpha=gate_alpha)
+    assert out.comparison.verdict != "biased", out.comparison.summary()
+
+
 # -- companions: each gate must be able to fail -------------------------------------------
 
-def _gate(run, config, ours, gate_alpha, cache_dir):
-    from harness.compare import compare
-
-    ref = render_reference(run, config, PRESET.ref_spp, cache_dir=cache_dir)
-    return compare(ours, ref, block=PRESET.block, alpha=gate_alpha, stopped=config.adaptive)
+def _gate(run, config, buggy, gate_alpha, cache_dir):
+    """The gate's two-stage verdict on a buggy renderer: `buggy` renders a config (the
+    confirmation asks it for more samples under another seed)."""
+    return judge(run, config, PRESET.ref_spp, buggy, block=PRESET.block, alpha=gate_alpha,
+                 cache_dir=cache_dir)[2]
 
 
 def _direct(run):
@@ -87,34 +113,35 @@ def _direct(run):
 def test_gate_rejects_a_3_percent_darker_image(scene_runs, gate_alpha, cache_dir):
     run = scene_runs["cornell_spheres"]
     cfg = _direct(run)
-    cmp = _gate(run, cfg, scaled(render_ours(run, cfg), 0.97), gate_alpha, cache_dir)
+    cmp = _gate(run, cfg, lambda c: scaled(render_ours(run, c), 0.97), gate_alpha, cache_dir)
     assert cmp.verdict == "biased", cmp.summary()
-    bias, _ = cmp.welch.region_bias(cmp.welch.rejected_blocks)
+    bias, _ = cmp.final.welch.region_bias(cmp.final.welch.rejected_blocks)
     assert bias < 0  # too dark, where it was made dark (everywhere lit)
 
 
 def test_gate_rejects_a_region_made_darker_only_there(scene_runs, gate_alpha, cache_dir):
     run = scene_runs["cornell_spheres"]
     cfg = _direct(run)
-    ours = render_ours(run, cfg)
-    h, w = ours.shape
+    h, w = cfg.height, cfg.width
     region = np.zeros((h, w), bool)
     region[h // 2:, : w // 2] = True  # bottom-left quarter
-    cmp = _gate(run, cfg, scaled(ours, 0.9, where=region), gate_alpha, cache_dir)
+    cmp = _gate(run, cfg, lambda c: scaled(render_ours(run, c), 0.9, where=region),
+                gate_alpha, cache_dir)
     assert cmp.verdict == "biased", cmp.summary()
-    x0, y0, x1, y1 = cmp.welch.bbox(cmp.welch.rejected_blocks)
+    x0, y0, x1, y1 = cmp.final.welch.bbox(cmp.final.welch.rejected_blocks)
     assert y0 >= h // 2 - PRESET.block and x1 <= w // 2 + PRESET.block
 
 
 def test_gate_rejects_an_image_missing_the_cosine_term(scene_runs, gate_alpha, cache_dir):
     run = scene_runs["cornell_empty"]
     cfg = _direct(run)
-    ours = direct_without_cosine(run.scene, cfg, run.accel, run.camera(cfg))
-    cmp = _gate(run, cfg, ours, gate_alpha, cache_dir)
+    cmp = _gate(run, cfg, lambda c: direct_without_cosine(run.scene, c, run.accel,
+                                                          run.camera(c)),
+                gate_alpha, cache_dir)
     assert cmp.verdict == "biased", cmp.summary()
     # Dropping cos θ at the receiver brightens grazing light most: the walls, not the floor
     # under the light.  The rejected blocks must carry a positive bias.
-    bias, _ = cmp.welch.region_bias(cmp.welch.rejected_blocks)
+    bias, _ = cmp.final.welch.region_bias(cmp.final.welch.rejected_blocks)
     assert bias > 0
 
 
@@ -122,10 +149,10 @@ def test_gate_rejects_one_bounce_too_few(scene_runs, gate_alpha, cache_dir):
     run = scene_runs["cornell_spheres"]
     planned = {p.name: p for p in run.plan(PRESET).configs}
     cfg = planned["depth_3"].config
-    ours = render_ours(run, cfg.with_(max_depth=2))
-    cmp = _gate(run, cfg, ours, gate_alpha, cache_dir)
+    cmp = _gate(run, cfg, lambda c: render_ours(run, c.with_(max_depth=2)), gate_alpha,
+                cache_dir)
     assert cmp.verdict == "biased", cmp.summary()
-    assert cmp.welch.region_bias(cmp.welch.rejected_blocks)[0] < 0
+    assert cmp.final.welch.region_bias(cmp.final.welch.rejected_blocks)[0] < 0
 
 
 def test_gate_rejects_hemisphere_sampling_with_pdf_one_over_pi(scene_runs, gate_alpha,
@@ -134,7 +161,7 @@ def test_gate_rejects_hemisphere_sampling_with_pdf_one_over_pi(scene_runs, gate_
     buggy estimator's image is exactly the correct one times ½, sample by sample."""
     run = scene_runs["cornell_empty"]
     cfg = {p.name: p for p in run.plan(PRESET).configs}["direct_hemisphere"].config
-    cmp = _gate(run, cfg, scaled(render_ours(run, cfg), 0.5), gate_alpha, cache_dir)
+    cmp = _gate(run, cfg, lambda c: scaled(render_ours(run, c), 0.5), gate_alpha, cache_dir)
     assert cmp.verdict == "biased", cmp.summary()
 
 
@@ -144,9 +171,9 @@ def test_adaptive_gate_rejects_a_3_percent_darker_image(scene_runs, gate_alpha, 
     adaptive render 3% too dark must be rejected."""
     run = scene_runs["point_lit"]
     cfg = {p.name: p for p in run.plan(PRESET).configs}["adaptive"].config
-    cmp = _gate(run, cfg, scaled(render_ours(run, cfg), 0.97), gate_alpha, cache_dir)
+    cmp = _gate(run, cfg, lambda c: scaled(render_ours(run, c), 0.97), gate_alpha, cache_dir)
     assert cmp.verdict == "biased", cmp.summary()
-    assert cmp.welch.region_bias(cmp.welch.rejected_blocks)[0] < 0
+    assert cmp.final.welch.region_bias(cmp.final.welch.rejected_blocks)[0] < 0
 
 
 def test_gate_rejects_physics_against_the_course_truth(scene_runs, gate_alpha, cache_dir):
@@ -155,7 +182,8 @@ def test_gate_rejects_physics_against_the_course_truth(scene_runs, gate_alpha, c
     run = scene_runs["cornell_spheres"]
     cfg = _direct(run)
     course = cfg.with_(semantics=COURSE)
-    cmp = _gate(run, course, render_ours(run, cfg), gate_alpha, cache_dir)
+    cmp = _gate(run, course, lambda c: render_ours(run, c.with_(semantics=PHYSICAL)),
+                gate_alpha, cache_dir)
     assert cmp.verdict == "biased", cmp.summary()
 
 
@@ -164,7 +192,7 @@ def test_gate_rejects_the_course_estimator_against_physics(scene_runs, gate_alph
     run = scene_runs["cornell_spheres"]
     cfg = _direct(run)
     assert cfg.semantics == PHYSICAL
-    cmp = _gate(run, cfg, render_ours(run, cfg.with_(semantics=COURSE)), gate_alpha,
+    cmp = _gate(run, cfg, lambda c: render_ours(run, c.with_(semantics=COURSE)), gate_alpha,
                 cache_dir)
     assert cmp.verdict == "biased", cmp.summary()
 
@@ -172,14 +200,31 @@ def test_gate_rejects_the_course_estimator_against_physics(scene_runs, gate_alph
 def test_course_gate_rejects_a_3_percent_darker_image(scene_runs, gate_alpha, cache_dir):
     run = scene_runs["cornell_spheres"]
     cfg = _direct(run).with_(semantics=COURSE)
-    cmp = _gate(run, cfg, scaled(render_ours(run, cfg), 0.97), gate_alpha, cache_dir)
+    cmp = _gate(run, cfg, lambda c: scaled(render_ours(run, c), 0.97), gate_alpha, cache_dir)
     assert cmp.verdict == "biased", cmp.summary()
-    assert cmp.welch.region_bias(cmp.welch.rejected_blocks)[0] < 0
+    assert cmp.final.welch.region_bias(cmp.final.welch.rejected_blocks)[0] < 0
 
 
 def test_course_gate_rejects_one_bounce_too_few(scene_runs, gate_alpha, cache_dir):
     run = scene_runs["cornell_spheres"]
     planned = {p.name: p for p in run.plan(PRESET, semantics=COURSE).configs}
     cfg = planned["depth_3"].config
-    cmp = _gate(run, cfg, render_ours(run, cfg.with_(max_depth=2)), gate_alpha, cache_dir)
+    cmp = _gate(run, cfg, lambda c: render_ours(run, c.with_(max_depth=2)), gate_alpha,
+                cache_dir)
     assert cmp.verdict == "biased", cmp.summary()
+
+
+@pytest.mark.parametrize(("config_name", "factor"), [("depth_2", 0.97),
+                                                     ("direct_hemisphere", 0.85)])
+def test_glossy_gate_rejects_a_darker_image(config_name, factor, glossy_run, gate_alpha,
+                                            cache_dir):
+    """The skewness rule must not hide a real bias: an image too dark everywhere is found in
+    the blocks whose means are near normal.  Hemisphere sampling of the glossy lobes is so
+    noisy (whole image ± 2.5% at the confirmation's 1024 spp) that 3% is below its power;
+    15% is not."""
+    run = glossy_run
+    cfg = _glossy(run, config_name).config
+    cmp = _gate(run, cfg, lambda c: scaled(render_ours(run, c), factor), gate_alpha,
+                cache_dir)
+    assert cmp.verdict == "biased", cmp.summary()
+    assert cmp.final.welch.region_bias(cmp.final.welch.rejected_blocks)[0] < 0

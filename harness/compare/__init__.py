@@ -34,16 +34,21 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 from skimage.metrics import structural_similarity
 
-from harness.stats import BlockTest, VarianceTerm, block_test
+from harness.plan import CONFIRM_FACTOR
+from harness.stats import BlockTest, VarianceTerm, block_sum, block_test
 from renderer.fsutil import atomic_path
 from renderer.imageio import tonemap_cs184
-from renderer.result import RenderResult
+from renderer.result import LUMINANCE_MOMENTS, RenderResult
 
 _KR, _KB = colour.WEIGHTS_YCBCR["ITU-R BT.709"]
 LUMINANCE_WEIGHTS = np.array([_KR, 1.0 - _KR - _KB, _KB])
 RELMSE_EPS = 1e-2   # relMSE = mean((t − r)² / (r² + ε))
 MAPE_EPS = 1e-2     # MAPE = mean(|t − r| / (|r| + ε))
 MAPS = ("abs_error", "rel_error", "pvalue")  # the PNGs Comparison.write_maps writes
+# Cochran's rule, with Sugden's refinement, for a mean of n draws of skewness G₁ to be near
+# enough normal for a t-test: n > 28 + 25·G₁², i.e. the mean's own skewness G₁/√n below
+# about 0.2.  A rejected block whose mean is more skewed than this is no evidence of bias.
+SKEW_MAX = 0.2
 
 
 def luminance(rgb: np.ndarray) -> np.ndarray:
@@ -123,6 +128,35 @@ def stopped_difference(a: RenderResult, b: RenderResult, channels: str = "lumina
     return (s - n_c * mean_b) / scale, terms, w * mean_b
 
 
+def block_skewness(test: RenderResult, welch: BlockTest, stopped: bool = False
+                   ) -> np.ndarray | None:
+    """Per block (Hb,Wb), the skewness of the block's summed luminance difference: the
+    third cumulant of the test render's share, over the variance of that sum (welch.var_sum,
+    the reference's share included) to the 3/2.
+
+    Per pixel of n samples, k3 = n²/((n−1)(n−2))·μ̂3 is the unbiased third cumulant of one
+    sample, from the render's LUMINANCE_MOMENTS (Σ Y², Σ Y³); a pixel mean has k3/n², and
+    the count-weighted difference of a stopped test (see `stopped_difference`) has
+    n·k3/N³ for the largest count N (approximately: the stopping rule shapes the samples
+    it keeps).  None when the test render has no moments (Mitsuba's references, renders by
+    other tools).  The reference's skew is left out: its MIS estimator is light-tailed and
+    it holds a fifth of the variance."""
+    moments = test.extra.get(LUMINANCE_MOMENTS)
+    if moments is None or test.shape != welch.shape:
+        return None
+    n = test.count.astype(np.float64)
+    nn = np.maximum(n, 1)
+    m1 = luminance(test.sum) / nn
+    m2, m3 = moments[..., 0] / nn, moments[..., 1] / nn
+    mu3 = m3 - 3.0 * m1 * m2 + 2.0 * m1**3
+    k3 = np.where(n >= 3, n * n / np.maximum((n - 1) * (n - 2), 1) * mu3, 0.0)
+    share = n * k3 / max(float(n.max()), 1.0) ** 3 if stopped else k3 / nn**2
+    third = block_sum(share, welch.block, welch.mask)
+    var = welch.var_sum
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(var > 0, third / var**1.5, 0.0)
+
+
 def metrics(test_mean: np.ndarray, ref_mean: np.ndarray) -> dict[str, float]:
     """Image metrics of a test HDR image against a reference, both (H,W,3) linear radiance.
 
@@ -192,10 +226,51 @@ class Comparison:
     ref_mean: np.ndarray = field(repr=False)
     channels: str = "luminance"
     stopped: bool = False  # pixels weighted by their sample counts (see welch_blocks)
+    spp: int = 0           # the test render's largest sample count
+    skewness: np.ndarray | None = field(default=None, repr=False)  # block_skewness
+    # The second stage of harness.pipeline.judge, when this (first) test rejected: the same
+    # comparison at more samples under fresh seeds; or, where that was beyond the budget,
+    # the spp it would have needed.
+    confirmation: Comparison | None = None
+    over_budget: int | None = None
 
     @property
     def verdict(self) -> str:
-        return "biased" if self.welch.reject else "consistent"
+        """`consistent` unless the test rejects.  A rejection is `biased` only when its
+        confirmation (if one was run) says so; without one, when some rejected block's
+        mean is near enough to normal for the test to hold (|skewness| ≤ SKEW_MAX);
+        otherwise `cannot tell`, with the spp that would decide (`needed_spp`)."""
+        if not self.welch.reject:
+            return "consistent"
+        if self.confirmation is not None:
+            return self.confirmation.verdict
+        return "cannot tell" if self.needed_spp is not None else "biased"
+
+    @property
+    def skewed_blocks(self) -> np.ndarray:
+        """(Hb,Wb): blocks whose mean is too skewed for a normal-theory test."""
+        if self.skewness is None:
+            return np.zeros(self.welch.npix.shape, dtype=bool)
+        return np.abs(self.skewness) > SKEW_MAX
+
+    @property
+    def needed_spp(self) -> int | None:
+        """The spp at which this test could decide, where it cannot: the confirmation's
+        (beyond the budget), or where every rejected block is too skewed, the spp at which
+        the worst of them would reach SKEW_MAX (a mean's skewness falls as 1/√n), rounded up
+        to a power of two."""
+        if self.over_budget is not None:
+            return self.over_budget
+        rejected = self.welch.rejected_blocks
+        if not rejected.any() or (rejected & ~self.skewed_blocks).any():
+            return None
+        worst = float(np.abs(self.skewness[rejected]).max())
+        return int(2 ** math.ceil(math.log2(self.spp * (worst / SKEW_MAX) ** 2)))
+
+    @property
+    def final(self) -> Comparison:
+        """The stage whose figures decide: the confirmation where one ran."""
+        return self.confirmation.final if self.confirmation is not None else self
 
     def region(self) -> dict | None:
         """Where the rejected blocks are and the relative bias inside them."""
@@ -206,7 +281,41 @@ class Comparison:
         return {"bbox": box, "relative_bias": bias, "relative_bias_se": se}
 
     def summary(self) -> str:
-        """One paragraph: the verdict, where the disagreement is and how large, the metrics."""
+        """One paragraph: the verdict, where the disagreement is and how large, the metrics;
+        with a second stage, what the first found and what the confirmation made of it."""
+        wt = self.welch
+        first = (f"the first test, at {self.spp} spp, rejected {int(wt.rejected.sum())} of "
+                 f"{wt.n_tests} tests (smallest adjusted p = {wt.p_family:.2g})")
+        second = self.confirmation
+        if second is not None:
+            if second.verdict == "consistent":
+                return (f"CONSISTENT after confirmation: {first}, but re-tested at "
+                        f"{second.spp} spp under fresh seeds nothing rejects (smallest "
+                        f"adjusted p = {second.welch.p_family:.2g}): the first rejection was "
+                        f"the noise of a heavy-tailed estimator, not a bias. "
+                        f"{second._stage_summary(verdict=False)}")
+            if second.verdict == "cannot tell":
+                return f"{second.summary()} (Before that, {first}.)"
+            return (f"{second._stage_summary()} Confirmed: {first}, and this test, at "
+                    f"{second.spp} spp under fresh seeds, rejects too.")
+        if self.verdict != "cannot tell":
+            return self._stage_summary()
+        if self.over_budget is not None:
+            why = (f"A rejection counts only when a render at {CONFIRM_FACTOR}× the samples "
+                   f"under fresh seeds confirms it, here {self.over_budget} spp, which is "
+                   f"beyond this run's sample budget: re-run at -s {self.over_budget}.")
+        else:
+            worst = float(np.abs(self.skewness[wt.rejected_blocks]).max())
+            why = (f"Every rejected block's mean is too skewed for the test to hold "
+                   f"(skewness up to {worst:.2g}, above {SKEW_MAX:g}): a heavy-tailed "
+                   f"estimator whose block has not yet drawn its rare bright paths reads "
+                   f"too dark with too small a variance.  At about -s {self.needed_spp} "
+                   f"the test could decide.")
+        return (f"CANNOT TELL: {first[0].upper()}{first[1:]}. {why} "
+                f"{self._stage_summary(verdict=False)}")
+
+    def _stage_summary(self, verdict: bool = True) -> str:
+        """This stage alone; verdict=False leaves out its first sentence (the verdict)."""
         wt = self.welch
         h, w = wt.shape
         weighted = ", pixels weighted by their sample counts" if self.stopped else ""
@@ -227,9 +336,11 @@ class Comparison:
                     f"adjusted p = {wt.p_family:.2g}).")
         overall, overall_se = wt.region_bias()
         m = self.metrics
+        text = text if verdict else ""
         return (f"{text} Whole image: {overall:+.2%} ± {overall_se:.2%} against the reference. "
                 f"MSE {m['mse']:.3g}, relMSE {m['relmse']:.3g}, MAPE {m['mape']:.3g}, "
-                f"PSNR {m['psnr']:.1f} dB, SSIM {m['ssim']:.4f}, FLIP {m['flip']:.4f}.")
+                f"PSNR {m['psnr']:.1f} dB, SSIM {m['ssim']:.4f}, "
+                f"FLIP {m['flip']:.4f}.").strip()
 
     def to_dict(self) -> dict:
         """The verdict and figures as plain JSON-able values."""
@@ -241,7 +352,12 @@ class Comparison:
                 "n_tests": wt.n_tests, "n_rejected": int(wt.rejected.sum()),
                 "fraction_rejected": wt.fraction_rejected, "region": self.region(),
                 "relative_bias": overall, "relative_bias_se": overall_se,
-                "metrics": dict(self.metrics)}
+                "metrics": dict(self.metrics), "spp": self.spp,
+                "confirmation": (self.confirmation.to_dict()
+                                 if self.confirmation is not None else None),
+                "needed_spp": self.needed_spp,
+                "max_block_skewness": (float(np.abs(self.skewness).max())
+                                       if self.skewness is not None else None)}
 
     def write_maps(self, folder: str | os.PathLike, prefix: str = "") -> dict[str, Path]:
         """Write abs_error.png (|ΔY|), rel_error.png (signed ΔY / (Y_ref + ε): blue = too
@@ -268,11 +384,15 @@ class Comparison:
 
 def compare(test: RenderResult, ref: RenderResult, *, block: int = 8, alpha: float = 0.01,
             correction: str = "holm", channels: str = "luminance",
-            mask: np.ndarray | None = None, stopped: bool = False) -> Comparison:
+            mask: np.ndarray | None = None, stopped: bool = False,
+            measure: bool = True) -> Comparison:
     """Welch's block test and the metrics of test against ref, in one Comparison.  stopped:
-    test is adaptively sampled (see welch_blocks); the metrics still compare its image."""
+    test is adaptively sampled (see welch_blocks); the metrics still compare its image.
+    measure=False leaves the metrics out (a benchmark that needs only verdicts)."""
     welch = welch_blocks(test, ref, block, alpha, correction, channels=channels, mask=mask,
                          stopped=stopped)
-    return Comparison(welch, metrics(test.mean, ref.mean), test.mean, ref.mean, channels,
-                      stopped)
+    skew = block_skewness(test, welch, stopped) if channels == "luminance" else None
+    return Comparison(welch, metrics(test.mean, ref.mean) if measure else {}, test.mean,
+                      ref.mean, channels,
+                      stopped, spp=int(test.count.max(initial=0)), skewness=skew)
 

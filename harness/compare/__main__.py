@@ -2,7 +2,9 @@
 
 Renders the scene with our renderer, fetches the Mitsuba reference from the cache (or
 renders it), and prints the verdict of Welch's block test, the metrics and where any
-disagreement is.  Exit 0 when consistent, 1 when biased, 2 on bad input.
+disagreement is.  A rejection is re-tested at 16× the samples on both sides under fresh
+seeds before it counts (harness.pipeline.judge).  Exit 0 when consistent, 1 when biased,
+3 when a rejection could not be confirmed within the sample budget, 2 on bad input.
 """
 
 from __future__ import annotations
@@ -13,15 +15,16 @@ import time
 from pathlib import Path
 
 from harness import caches, jsonio
-from harness.compare import MAPS, compare
+from harness.compare import MAPS
 from harness.mitsuba.reference import CHUNK_LANES
-from harness.pipeline import SceneRun, render_ours, render_reference
+from harness.pipeline import SceneRun, judge, render_ours
 from harness.plan import REFERENCE_FACTOR, reference_spp, welch_block
 from renderer import fsutil, limits
 from renderer.cli import ArgumentParser, run_cli
 from renderer.config import Config
 from renderer.errors import UserError, printable
 from renderer.fsutil import write_text
+from renderer.result import RenderResult
 from renderer.semantics import COURSE
 
 
@@ -67,25 +70,30 @@ def main(argv: list[str]) -> int:
     run = SceneRun.load(args.scene)
     print(f"{printable(run.name)}: {run.scene.n_triangles} triangles, "
           f"{run.scene.n_spheres} spheres, {len(run.scene.lights)} lights; config {config}")
-    t0 = time.perf_counter()
-    ours = render_ours(run, config)
-    t_ours = time.perf_counter() - t0
-    ref = render_reference(run, config, ref_spp, cache_dir=args.cache, refresh=args.refresh)
+    seconds: dict[int, float] = {}
+
+    def ours(cfg: Config) -> RenderResult:
+        t0 = time.perf_counter()
+        result = render_ours(run, cfg)
+        seconds[cfg.spp] = time.perf_counter() - t0
+        return result
+
+    _, ref, cmp = judge(run, config, ref_spp, ours, block=block, alpha=args.alpha,
+                        cache_dir=args.cache, refresh=args.refresh)
     if ref.stats.get("cache") == "hit":
         print(f"reference: cache hit at {ref_spp} spp, nothing rendered in Mitsuba")
     else:
         print(f"reference: rendered in Mitsuba at {ref_spp} spp in "
               f"{ref.stats.get('seconds', 0.0):.2f} s (now cached)")
-    print(f"ours: {t_ours:.2f} s")
-    cmp = compare(ours, ref, block=block, alpha=args.alpha, stopped=config.adaptive)
+    print("ours: " + ", ".join(f"{t:.2f} s at {spp} spp" for spp, t in seconds.items()))
     print(cmp.summary())
     if args.out:
-        cmp.write_maps(args.out)
+        cmp.final.write_maps(args.out)
         write_text(args.out / "compare.json", jsonio.dumps(
             {"scene": str(args.scene), "config": str(config), "ref_spp": ref_spp,
              **cmp.to_dict()}, indent=2))
         print(f"maps and compare.json in {printable(args.out)}")
-    return 0 if cmp.verdict == "consistent" else 1
+    return {"consistent": 0, "biased": 1, "cannot tell": 3}[cmp.verdict]
 
 
 if __name__ == "__main__":

@@ -59,7 +59,9 @@ def main(argv: list[str]) -> int:
     print(f"harness.report: wrote {printable((out / 'index.html').resolve())}")
     cached = s["estimate"]["ours_renders"] + s["estimate"]["mitsuba_renders"] == 0
     print(f"{s['scenes']} scenes, {s['configs']} configs: {s['passed']} passed, "
-          f"{s['failed']} failed" + (f", {s['errors']} errors" if s["errors"] else "")
+          f"{s['failed']} failed"
+          + (f", {s['undecided']} cannot tell" if s["undecided"] else "")
+          + (f", {s['errors']} errors" if s["errors"] else "")
           + f" in {duration(s['seconds'])} "
           + ("(every render from the caches)" if cached else
              f"(estimated {duration(s['estimate_seconds'])})"))

@@ -12,9 +12,11 @@ temporary folder beside the target and renamed into place at the end, so an inte
 run leaves the previous report whole; both renderers' caches (harness.render_cache for
 ours, harness.mitsuba.reference for Mitsuba) make the next run pick up where it stopped.
 
-Verdicts: each config's Welch block test runs at α_config = 1 − (1 − α)^(1/N) for the N
-configs of the report (Šidák), as the gates do, so a correct renderer shows a false
-"biased" anywhere in the whole report with probability α (the preset's α, 0.01).
+Verdicts: each config's two-stage Welch block test (harness.pipeline.judge: a rejection
+counts only when a render at more samples confirms it) runs at α_config = 1 − (1 − α)^(1/N)
+for the N configs of the report (Šidák), as the gates do, so a correct renderer shows a
+false "biased" anywhere in the whole report with probability at most α (the preset's α,
+0.01).
 """
 
 from __future__ import annotations
@@ -264,6 +266,7 @@ def generate(paths: list[Path], preset: Preset, out: Path, *, cache: Path = cach
             "scenes": len(scenes), "configs": len(records),
             "passed": sum(r["verdict"] == "consistent" for r in records),
             "failed": sum(r["verdict"] == "biased" for r in records),
+            "undecided": sum(r["verdict"] == "cannot tell" for r in records),
             "errors": sum(r["verdict"] == "error" for r in records),
             "estimate_seconds": guess["seconds"], "estimate": guess,
             "seconds": time.perf_counter() - t_start,

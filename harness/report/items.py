@@ -153,7 +153,7 @@ def config_item(ctx: Context, work_run: SceneRun, slug: str, planned: Planned) -
                   "mitsuba": ctx.output(folder / f"{planned.name}-mitsuba.png")}
         write_png(images["ours"], out.ours.mean, watermark=False)
         write_png(images["mitsuba"], out.ref.mean, watermark=False)
-        maps = out.comparison.write_maps(folder, prefix=f"{planned.name}-")
+        maps = out.comparison.final.write_maps(folder, prefix=f"{planned.name}-")
         images.update({k: ctx.output(Path(v)) for k, v in maps.items()})
         cfg = planned.config
         st = out.ours.stats
