@@ -6,6 +6,8 @@
                                                            (harness.bench.render)
     python -m harness.bench executor [--workers N …]      the quick report on 1 and N
                                                            local worker processes
+    python -m harness.bench calibration [--quick]          measured false-alarm rates and
+                                                           power (harness.bench.calibration)
     python -m harness.bench all                            bvh and render, with defaults
 """
 
@@ -13,11 +15,11 @@ from __future__ import annotations
 
 import sys
 
-from harness.bench import bvh, executor, render
+from harness.bench import bvh, calibration, executor, render
 from renderer.cli import run_cli
 from renderer.errors import UserError
 
-USAGE = ("usage: python -m harness.bench {bvh,render,executor,all} [ARGS...]  "
+USAGE = ("usage: python -m harness.bench {bvh,render,executor,calibration,all} [ARGS...]  "
          "(-h after one for help)")
 
 
@@ -40,7 +42,8 @@ def _executor(argv: list[str]) -> int:
     return executor.main(argv)
 
 
-COMMANDS = {"bvh": _bvh, "render": _render, "executor": _executor, "all": _all}
+COMMANDS = {"bvh": _bvh, "render": _render, "executor": _executor,
+            "calibration": calibration.main, "all": _all}
 
 
 def main(argv: list[str]) -> int:

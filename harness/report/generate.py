@@ -39,6 +39,7 @@ from harness.pipeline import SceneRun
 from harness.plan import Plan, Preset
 from harness.render_cache import RenderCache
 from harness.report.bench import run_bench
+from harness.report.calibration import calibration_section
 from harness.report.estimate import estimate
 from harness.report.html import write_report
 from harness.report.items import (
@@ -261,6 +262,7 @@ def generate(paths: list[Path], preset: Preset, out: Path, *, cache: Path = cach
         lap("bench")
         report["stability"] = stability_summary(scenes, preset, ctx.outputs, stability)
         lap("stability")
+        report["calibration"] = calibration_section(tmp)
         report["environment"] = envinfo.environment()
         report["summary"] = {
             "scenes": len(scenes), "configs": len(records),

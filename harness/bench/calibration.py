@@ -1,0 +1,331 @@
+"""`python -m harness.bench calibration`: how often is this harness wrong?  Measured.
+
+A verdict's false-alarm rate is a claim about a procedure; this benchmark measures it on
+seeds that nothing was tuned on (TRIAL_SEED onwards: no test, gate, preset or block size
+uses them), and prints and writes (`calibration.json`) for each planned config:
+
+- **Gate false alarms.**  `trials` of our renders of the config at the gates' preset, each
+  judged by the gates' two-stage procedure (harness.pipeline.judge) against one fixed
+  high-spp Mitsuba reference: the rate of `biased` at α = 0.01, 1e-3 and 1e-4 with its
+  one-sided 95% Clopper–Pearson upper bound, split by sign (too dark / too bright), the
+  `cannot tell` rate, and the first stage's block p-values (their histogram and the lower
+  tail of their QQ plot, with its 95% band), so the report can show whether the test is
+  valid below the levels a few hundred trials resolve.
+- **Gate power.**  The first `power_trials` of the same renders with a transport-only bias:
+  every pixel that does not see an emitter scaled by 1 − b (emission itself is never
+  scaled: no real bug scales the light) for b in BIASES, judged the same way: the rate of
+  `biased` per b, and the b found 50% and 90% of the time.
+- **Grader.**  Correct PNG submissions (our renders under fresh seeds, encoded as the
+  binary encodes them) graded by `calibrations` independently calibrated graders (each its
+  own K replicates), so the false-alarm rate is one over calibrations too, also for correct
+  submissions noisier than ours (a quarter of the spp); and the rate of `biased` for 1–5%
+  darker submissions, globally and in one quadrant.  The scene's light is clipped in
+  every PNG, so the near-clip case is in all of them.
+
+`--quick` keeps to a few configs and trials and finishes in minutes on 2 cores with coarse
+figures; the full run takes hours and resumes from its cache (`.cache/bench-calibration`,
+one JSON file per config, keyed by the scene's content, the config, the preset and the
+renderer's source).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy import stats as sps
+
+from harness import caches, identity, jsonio
+from harness.compare import Comparison, compare, luminance
+from harness.grade import Grader
+from harness.grade.calibrate import calibrate, code_values, with_luminance
+from harness.grade.submission import Submission
+from harness.pipeline import SceneRun, render_ours, render_reference
+from harness.plan import CONFIRM_FACTOR, PRESETS, Preset, confirm_config, reference_spp
+from renderer.cli import ArgumentParser, run_cli
+from renderer.config import Config
+from renderer.errors import UserError
+from renderer.fsutil import write_text
+from renderer.imageio import encode_cs184
+from renderer.result import LUMINANCE_MOMENTS, RenderResult
+from scenes.make_scenes import bundled_scenes, course_scenes_dir
+
+FORMAT = 1
+TRIAL_SEED = 7_000_000     # trial i renders under seed TRIAL_SEED + i
+GRADER_SEED = 0x7A11_0000  # grader calibration c uses replicate seeds from GRADER_SEED + 64·c
+ALPHAS = (1e-2, 1e-3, 1e-4)
+BIASES = (0.005, 0.01, 0.02, 0.05, 0.10)
+GRADER_BIASES = (0.01, 0.02, 0.03, 0.05)
+REFERENCE_BOOST = 16       # the fixed reference has this many times the preset's ref spp
+CONFIDENCE = 0.95
+GLOSSY = ("CBspheres_microfacet_al_ag", "CBbunny_microfacet_cu")
+CACHE = caches.ROOT / "bench-calibration"
+
+
+@dataclass(frozen=True)
+class Size:
+    """How much a run measures: trials per config, of those how many carry the power
+    series, which configs (None: all planned), grader calibrations × submissions each."""
+
+    trials: int
+    power_trials: int
+    configs: tuple[str, ...] | None
+    calibrations: int
+    submissions: int
+
+
+SIZES = {
+    "quick": Size(60, 20, ("direct_light", "direct_hemisphere", "depth_2"), 8, 6),
+    "full": Size(200, 50, None, 8, 25),
+}
+
+
+def upper_bound(k: int, n: int, confidence: float = CONFIDENCE) -> float:
+    """One-sided Clopper–Pearson upper bound of a rate seen k times in n trials."""
+    return 1.0 if k >= n else float(sps.beta.ppf(confidence, k + 1, n - k))
+
+
+def rejected_validly(cmp: Comparison, alpha: float) -> tuple[bool, bool]:
+    """(rejects at α, rejects at α in some block the skewness rule trusts)."""
+    wt = cmp.welch
+    rej = wt.tested & (wt.p_adj <= alpha)
+    rej = rej if rej.ndim == 2 else rej.any(axis=-1)
+    return bool(rej.any()), bool((rej & ~cmp.skewed_blocks).any())
+
+
+def procedure(first: Comparison, second: Comparison | None, alpha: float) -> str:
+    """The gates' verdict at level α from both stages (harness.pipeline.judge, re-run at
+    another α without re-rendering)."""
+    if not rejected_validly(first, alpha)[0]:
+        return "consistent"
+    rej, valid = rejected_validly(second, alpha)
+    return "consistent" if not rej else "biased" if valid else "cannot tell"
+
+
+def transport_scaled(result: RenderResult, keep: np.ndarray, factor: float) -> RenderResult:
+    """Every sample of the pixels outside `keep` (those that see an emitter) times factor,
+    the luminance moments with them."""
+    f = np.where(keep, 1.0, factor)
+    extra = dict(result.extra)
+    if LUMINANCE_MOMENTS in extra:
+        extra[LUMINANCE_MOMENTS] = extra[LUMINANCE_MOMENTS] * np.stack([f**2, f**3], -1)
+    return RenderResult(result.sum * f[..., None], result.sum_sq * (f * f)[..., None],
+                        result.count, dict(result.stats), extra)
+
+
+def _trial_cache(run: SceneRun, config: Config, preset: Preset) -> Path:
+    cfg = config.key()
+    cfg.pop("seed")
+    key = identity.key({"format": FORMAT, "scene": identity.scene_digest(run.scene),
+                        "config": cfg, "preset": preset.name, "biases": list(BIASES),
+                        "renderer": identity.renderer_digest()})
+    return CACHE / f"{key}.json"
+
+
+def gate_trials(run: SceneRun, config: Config, preset: Preset, size: Size, *,
+                ref_cache: Path) -> list[dict]:
+    """The trials of one config, from the cache as far as it goes, then rendered."""
+    path = _trial_cache(run, config, preset)
+    done = json.loads(path.read_text()) if path.is_file() else []
+    if len(done) >= size.trials:
+        return done[: size.trials]
+    ref = render_reference(run, config, preset.ref_spp * REFERENCE_BOOST, cache_dir=ref_cache)
+    seen = render_reference(run, config.with_(max_depth=0, adaptive_batch=0), 16,
+                            cache_dir=ref_cache)
+    keep = luminance(seen.mean) > 0
+    judge_ref = ref  # both stages against the same fixed reference (see the docstring)
+    for i in range(len(done), size.trials):
+        cfg = config.with_(seed=TRIAL_SEED + i)
+        ours = render_ours(run, cfg)
+        biases = (0.0, *BIASES) if i < size.power_trials else (0.0,)
+        firsts = {b: compare(transport_scaled(ours, keep, 1 - b), judge_ref,
+                             block=preset.block, stopped=cfg.adaptive, measure=False)
+                  for b in biases}
+        second = None
+        if any(rejected_validly(c, max(ALPHAS))[0] for c in firsts.values()):
+            second = render_ours(run, confirm_config(cfg))
+        trial = {"seed": cfg.seed, "verdicts": {}}
+        for b, first in firsts.items():
+            conf = None if second is None else compare(
+                transport_scaled(second, keep, 1 - b), judge_ref, block=preset.block,
+                stopped=cfg.adaptive, measure=False)
+            trial["verdicts"][f"{b:g}"] = {f"{a:g}": procedure(first, conf, a)
+                                           for a in ALPHAS}
+        null = firsts[0.0]
+        wt = null.welch
+        trial["block_p"] = [float(p) for p in wt.p[wt.tested]]
+        worst = np.unravel_index(np.argmin(np.where(wt.tested, wt.p, 2.0)), wt.p.shape)
+        trial["sign"] = "dark" if wt.estimate[worst] < 0 else "bright"
+        trial["confirmed"] = second is not None
+        done.append(trial)
+        write_text(path, jsonio.dumps(done, indent=None))
+    return done
+
+
+def summarize_gate(trials: list[dict]) -> dict:
+    """Rates, bounds, the p-value histogram and QQ tail, and the power series."""
+    n = len(trials)
+    out = {"trials": n, "false_alarms": {}, "power": {}}
+    for a in ALPHAS:
+        verdicts = [t["verdicts"]["0"][f"{a:g}"] for t in trials]
+        k = verdicts.count("biased")
+        dark = sum(v == "biased" and t["sign"] == "dark" for v, t in zip(verdicts, trials,
+                                                                           strict=True))
+        out["false_alarms"][f"{a:g}"] = {
+            "biased": k, "rate": k / n if n else 0.0, "upper_95": upper_bound(k, n),
+            "too_dark": dark, "too_bright": k - dark,
+            "cannot_tell": verdicts.count("cannot tell")}
+    p = np.sort(np.concatenate([t["block_p"] for t in trials])) if n else np.zeros(0)
+    out["block_p_histogram"] = np.histogram(p, bins=10, range=(0, 1))[0].tolist()
+    out["qq"] = qq_tail(p)
+    powered = [t for t in trials if len(t["verdicts"]) > 1]
+    for a in ALPHAS:
+        rates = {f"{b:g}": (sum(t["verdicts"][f"{b:g}"][f"{a:g}"] == "biased" for t in powered)
+                            / len(powered)) if powered else None for b in BIASES}
+        out["power"][f"{a:g}"] = {"rates": rates, "trials": len(powered),
+                                  "bias_50": detected_at(rates, 0.5),
+                                  "bias_90": detected_at(rates, 0.9)}
+    return out
+
+
+def qq_tail(p: np.ndarray, points: int = 40) -> dict:
+    """The lower tail of the p-values' QQ plot: observed order statistics against their
+    expectation under uniformity, with the pointwise 95% band (Beta(i, n + 1 − i)), on a
+    log grid of ranks."""
+    n = len(p)
+    if n == 0:
+        return {"expected": [], "observed": [], "low": [], "high": []}
+    ranks = np.unique(np.geomspace(1, n, points).astype(int))
+    return {"expected": (ranks / (n + 1)).tolist(), "observed": p[ranks - 1].tolist(),
+            "low": sps.beta.ppf(0.025, ranks, n + 1 - ranks).tolist(),
+            "high": sps.beta.ppf(0.975, ranks, n + 1 - ranks).tolist()}
+
+
+def detected_at(rates: dict[str, float | None], level: float) -> float | None:
+    """The smallest bias found with probability `level`, interpolated in log bias between
+    the measured points; None when no measured bias reaches it."""
+    pts = [(float(b), r) for b, r in rates.items() if r is not None]
+    for (b0, r0), (b1, r1) in zip(pts, pts[1:], strict=False):
+        if r0 >= level:
+            return b0
+        if r1 >= level:
+            w = (level - r0) / (r1 - r0)
+            return float(math.exp(math.log(b0) + w * (math.log(b1) - math.log(b0))))
+    return pts[0][0] if pts and pts[0][1] >= level else None
+
+
+def grader_trials(run: SceneRun, config: Config, size: Size, *, ref_cache: Path) -> dict:
+    """Correct and darker PNG submissions, each graded by `size.calibrations` independently
+    calibrated graders."""
+    ref = render_reference(run, config, reference_spp(config.spp, grading=True),
+                           cache_dir=ref_cache)
+    h, w = config.height, config.width
+    quadrant = np.zeros((h, w), bool)
+    quadrant[h // 2:, : w // 2] = True
+    kinds = {"correct": (0.0, None), "noisier": (0.0, None)}  # noisier: a quarter of the spp
+    kinds.update({f"global_{b:g}": (b, None) for b in GRADER_BIASES})
+    kinds.update({f"quadrant_{b:g}": (b, quadrant) for b in GRADER_BIASES})
+    counts = {k: {"biased": 0, "cannot tell": 0, "n": 0} for k in kinds}
+    for c in range(size.calibrations):
+        cal = calibrate(run.scene, config, k=16, cache_dir=CACHE / "grader",
+                        render_fn=lambda cfg: render_ours(run, cfg).mean,
+                        seed_base=GRADER_SEED + 64 * c)
+        grader = Grader(ref, cal, config=config)
+        for s in range(size.submissions):
+            seed = TRIAL_SEED + 10_000 * (c + 1) + s
+            mean = render_ours(run, config.with_(seed=seed)).mean
+            noisy = render_ours(run, config.with_(seed=seed, spp=max(1, config.spp // 4))).mean
+            for kind, (b, where) in kinds.items():
+                f = np.where(where, 1 - b, 1.0) if where is not None else np.full((h, w), 1 - b)
+                codes = encode_cs184((noisy if kind == "noisier" else mean) * f[..., None])
+                sub = Submission(Path(f"{kind}-{c}-{s}.png"), "png",
+                                 with_luminance(code_values(codes)), codes)
+                verdict = grader.grade(sub).verdict
+                counts[kind]["n"] += 1
+                if verdict in ("biased", "cannot tell"):
+                    counts[kind][verdict] += 1
+    for v in counts.values():
+        v["rate"] = v["biased"] / v["n"] if v["n"] else 0.0
+        v["upper_95"] = upper_bound(v["biased"], v["n"])
+    return {"config": str(config), "calibrations": size.calibrations,
+            "submissions_per_calibration": size.submissions, "alpha": 0.01, "kinds": counts}
+
+
+def scene_paths(glossy: bool = True) -> list[Path]:
+    paths = [p for p in bundled_scenes() if p.stem != "cornell_blob"]
+    sky = course_scenes_dir() / "sky"
+    return paths + ([sky / f"{g}.dae" for g in GLOSSY if (sky / f"{g}.dae").is_file()]
+                    if glossy else [])
+
+
+def run_bench(size: Size, preset: Preset, *, ref_cache: Path = caches.REFERENCE,
+              scenes: list[Path] | None = None, grader: bool = True) -> dict:
+    t0 = time.perf_counter()
+    result = {"preset": preset.name, "alphas": list(ALPHAS), "biases": list(BIASES),
+              "trial_seed": TRIAL_SEED, "confirm_factor": CONFIRM_FACTOR, "configs": []}
+    for path in scenes or scene_paths():
+        run = SceneRun.load(path, view=preset.view)
+        for planned in run.plan(preset).configs:
+            if size.configs is not None and planned.name not in size.configs:
+                continue
+            t = time.perf_counter()
+            trials = gate_trials(run, planned.config, preset, size, ref_cache=ref_cache)
+            summary = summarize_gate(trials)
+            result["configs"].append({"scene": run.name, "config": planned.name,
+                                      "args": str(planned.config), **summary,
+                                      "seconds": time.perf_counter() - t})
+            print(_gate_line(result["configs"][-1]), flush=True)
+    if grader:
+        run = SceneRun.load(bundled_scenes()[0].parent / "cornell_spheres.dae",
+                            view=preset.view)
+        cfg = run.plan(preset).configs[1].config  # direct_light
+        result["grader"] = grader_trials(run, cfg, size, ref_cache=ref_cache)
+        print(_grader_lines(result["grader"]), flush=True)
+    result["seconds"] = time.perf_counter() - t0
+    return result
+
+
+def _gate_line(c: dict) -> str:
+    fa = c["false_alarms"]
+    rates = "  ".join(f"α={a}: {fa[a]['biased']}/{c['trials']} (≤{fa[a]['upper_95']:.3f}, "
+                      f"? {fa[a]['cannot_tell']})" for a in fa)
+    b90 = c["power"]["0.01"]["bias_90"]
+    return (f"{c['scene']:>28} {c['config']:<18} {rates}  90% power at "
+            f"{'—' if b90 is None else f'{b90:.1%}'}")
+
+
+def _grader_lines(g: dict) -> str:
+    lines = [f"grader, {g['config']}: {g['calibrations']} calibrations × "
+             f"{g['submissions_per_calibration']} submissions, α = {g['alpha']}"]
+    for kind, v in g["kinds"].items():
+        lines.append(f"  {kind:<14} biased {v['biased']}/{v['n']} ({v['rate']:.1%}, "
+                     f"≤{v['upper_95']:.3f}), cannot tell {v['cannot tell']}")
+    return "\n".join(lines)
+
+
+def main(argv: list[str]) -> int:
+    ap = ArgumentParser(prog="python -m harness.bench calibration", description=__doc__,
+                        formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help="a few configs and trials (minutes)")
+    ap.add_argument("--out", type=Path, default=Path("reports") / "calibration.json",
+                    help="where to write calibration.json (default: %(default)s)")
+    ap.add_argument("--no-grader", action="store_true", help="only the gates")
+    args = ap.parse_args(argv)
+    if args.out.is_dir():
+        raise UserError("is a folder; give the path of the JSON file", where="--out")
+    size = SIZES["quick" if args.quick else "full"]
+    result = run_bench(size, PRESETS["ci"], grader=not args.no_grader)
+    result["size"] = "quick" if args.quick else "full"
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    write_text(args.out, jsonio.dumps(result, indent=1))
+    print(f"calibration.json: {args.out} ({result['seconds']:.0f} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(run_cli(main))

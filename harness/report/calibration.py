@@ -1,0 +1,108 @@
+"""The report's section "How often is this harness wrong?", from the latest calibration.json.
+
+`python -m harness.bench calibration` measures the gates' and the grader's false-alarm rates
+and power on seeds nothing was tuned on (harness.bench.calibration); this module reads what
+it wrote, turns it into tables, and draws the block p-values' QQ plot under the null and the
+power curves.  The report never runs the benchmark itself (it takes minutes to hours): with
+no file, the section says how to make one.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from harness.report.text import percent
+from renderer.fsutil import atomic_path
+
+SOURCE = Path("reports") / "calibration.json"  # where the benchmark writes by default
+
+
+def _rate(v: dict, n: int) -> str:
+    return f"{v['biased']}/{n} (≤ {percent(v['upper_95'], '.1f', '%')})"
+
+
+def _qq_plot(path: Path, configs: list[dict]) -> None:
+    """Observed against expected block p-values on log axes, one line per config, with
+    the widest pointwise 95% band among them: a valid test stays inside its band."""
+    fig = Figure(figsize=(6.4, 4.6), dpi=100, layout="constrained")
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot(1, 1, 1)
+    band = max((c["qq"] for c in configs if c["qq"]["expected"]),
+               key=lambda q: len(q["expected"]), default=None)
+    if band:
+        ax.fill_between(band["expected"], band["low"], band["high"], color="0.85",
+                        label="95% band (uniform p)")
+    for c in configs:
+        q = c["qq"]
+        if q["expected"]:
+            ax.plot(q["expected"], np.maximum(q["observed"], 1e-12), lw=1.0, alpha=0.8,
+                    label=f"{c['scene']} · {c['config']}")
+    lo = min((q for c in configs for q in c["qq"]["expected"]), default=1e-4)
+    ax.plot([lo, 1], [lo, 1], color="black", lw=0.8)
+    ax.set(xscale="log", yscale="log", xlabel="expected p (uniform order statistic)",
+           ylabel="observed block p", title="Block p-values of correct renders")
+    ax.legend(fontsize=6.5, ncol=2, loc="upper left")
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="svg", metadata={"Date": None})
+
+
+def _power_plot(path: Path, configs: list[dict], alpha: str) -> None:
+    fig = Figure(figsize=(6.4, 4.0), dpi=100, layout="constrained")
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot(1, 1, 1)
+    for c in configs:
+        rates = c["power"][alpha]["rates"]
+        pts = [(float(b), r) for b, r in rates.items() if r is not None]
+        if pts:
+            ax.plot(*zip(*pts, strict=True), marker="o", ms=3, lw=1.0,
+                    label=f"{c['scene']} · {c['config']}")
+    ax.axhline(0.9, color="0.5", lw=0.8, ls="--")
+    ax.axhline(0.5, color="0.5", lw=0.8, ls=":")
+    ax.set(xscale="log", xlabel="transport-only bias b (pixels not seeing a light × (1 − b))",
+           ylabel="P(biased)", ylim=(-0.02, 1.02), title=f"Gate power at α = {alpha}")
+    ax.legend(fontsize=6.5, ncol=2, loc="upper left")
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="svg", metadata={"Date": None})
+
+
+def calibration_section(folder: Path, source: Path = SOURCE) -> dict:
+    """The section's tables and figures (written into `folder`), or a note when there is
+    no calibration.json to read."""
+    if not source.is_file():
+        return {"available": False, "source": str(source)}
+    try:
+        data = json.loads(source.read_text())
+        configs = data["configs"]
+    except (OSError, ValueError, KeyError) as err:
+        return {"available": False, "source": str(source),
+                "error": f"{type(err).__name__}: {err}"}
+    alphas = [f"{a:g}" for a in data["alphas"]]
+    rows = []
+    for c in configs:
+        fa = c["false_alarms"]
+        p90 = c["power"][alphas[0]]["bias_90"]
+        p50 = c["power"][alphas[0]]["bias_50"]
+        rows.append([c["scene"], c["config"], str(c["trials"]),
+                     *(_rate(fa[a], c["trials"]) for a in alphas),
+                     str(fa[alphas[0]]["cannot_tell"]), percent(p50, ".1f", "%"),
+                     percent(p90, ".1f", "%")])
+    _qq_plot(folder / "calibration-qq.svg", configs)
+    _power_plot(folder / "calibration-power.svg", configs, alphas[0])
+    grader = data.get("grader")
+    grader_rows = []
+    if grader:
+        for kind, v in grader["kinds"].items():
+            grader_rows.append([kind, str(v["n"]), _rate(v, v["n"]), str(v["cannot tell"])])
+    return {"available": True, "source": str(source), "size": data.get("size", "?"),
+            "preset": data["preset"], "seconds": data.get("seconds"),
+            "trial_seed": data["trial_seed"], "alphas": alphas,
+            "columns": ["scene", "config", "trials",
+                        *(f"biased at α = {a} (95% bound)" for a in alphas),
+                        f"cannot tell at α = {alphas[0]}", "50% power", "90% power"],
+            "rows": rows, "qq": "calibration-qq.svg", "power": "calibration-power.svg",
+            "grader": grader, "grader_rows": grader_rows}

@@ -1,0 +1,77 @@
+"""The calibration benchmark in miniature (harness.bench.calibration): its trials, rates,
+bounds and power series are what the report's "How often is this harness wrong?" shows, so
+their arithmetic and their shape are tested here on a few tiny renders."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from scipy import stats
+
+from harness.bench import calibration as cal
+from harness.pipeline import SceneRun
+from harness.plan import PRESETS
+from harness.report.calibration import calibration_section
+from scenes.make_scenes import bundled_scenes
+
+PRESET = PRESETS["tiny"]
+TINY = cal.Size(trials=6, power_trials=3, configs=("direct_light",), calibrations=2,
+                submissions=1)
+
+
+@pytest.fixture(scope="module")
+def result(tmp_path_factory):
+    root = tmp_path_factory.mktemp("calibration")
+    scene = next(p for p in bundled_scenes() if p.stem == "cornell_empty")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(cal, "CACHE", root / "trials")  # for this module's tests only
+        yield cal.run_bench(TINY, PRESET, ref_cache=root / "ref", scenes=[scene])
+
+
+def test_clopper_pearson_upper_bound():
+    for k, n in [(0, 200), (3, 200), (10, 50)]:
+        exact = stats.binomtest(k, n).proportion_ci(0.90, method="exact").high
+        assert cal.upper_bound(k, n) == pytest.approx(exact)   # one-sided 95% = two-sided 90%
+    assert cal.upper_bound(0, 200) == pytest.approx(1 - 0.05 ** (1 / 200))
+
+
+def test_detected_at_interpolates_in_log_bias():
+    rates = {"0.01": 0.2, "0.02": 0.6, "0.05": 1.0}
+    assert cal.detected_at(rates, 0.5) == pytest.approx(0.01 * 2 ** 0.75)
+    assert cal.detected_at(rates, 0.1) == 0.01
+    assert cal.detected_at({"0.01": 0.0, "0.1": 0.3}, 0.9) is None
+
+
+def test_the_benchmark_measures_rates_bounds_and_power(result):
+    (c,) = result["configs"]
+    assert c["trials"] == TINY.trials
+    for a in ("0.01", "0.001", "0.0001"):
+        fa = c["false_alarms"][a]
+        assert fa["biased"] == fa["too_dark"] + fa["too_bright"]
+        assert fa["upper_95"] == pytest.approx(cal.upper_bound(fa["biased"], TINY.trials))
+    assert sum(c["block_p_histogram"]) > 0
+    assert c["power"]["0.01"]["trials"] == TINY.power_trials
+    assert c["power"]["0.01"]["rates"]["0.1"] == 1.0   # 10% darker: always found
+    kinds = result["grader"]["kinds"]
+    assert kinds["correct"]["n"] == TINY.calibrations * TINY.submissions
+    assert kinds["global_0.05"]["biased"] == kinds["global_0.05"]["n"]
+
+
+def test_the_trials_resume_from_their_cache(result):
+    run = SceneRun.load(next(p for p in bundled_scenes() if p.stem == "cornell_empty"),
+                        view=PRESET.view)
+    planned = {p.name: p for p in run.plan(PRESET).configs}["direct_light"]
+    path = cal._trial_cache(run, planned.config, PRESET)
+    assert len(json.loads(path.read_text())) == TINY.trials
+
+
+def test_the_report_section_reads_the_json(result, tmp_path):
+    source = tmp_path / "calibration.json"
+    assert not calibration_section(tmp_path, source)["available"]
+    source.write_text(json.dumps(result))
+    section = calibration_section(tmp_path, source)
+    assert section["available"] and len(section["rows"]) == 1
+    assert (tmp_path / section["qq"]).is_file() and (tmp_path / section["power"]).is_file()
+    source.write_text("{")
+    assert "error" in calibration_section(tmp_path, source)
