@@ -19,8 +19,10 @@ uses them), and prints and writes (`calibration.json`) for each planned config:
   binary encodes them) graded by `calibrations` independently calibrated graders (each its
   own K replicates), so the false-alarm rate is one over calibrations too, also for correct
   submissions noisier than ours (a quarter of the spp); and the rate of `biased` for 1–5%
-  darker submissions, globally and in one quadrant.  The scene's light is clipped in
-  every PNG, so the near-clip case is in all of them.
+  transport-only biases, globally and in one quadrant.  `--course-power N` measures the
+  same at the course's view (CBspheres_lambertian `-s 64 -l 4 -m 5 -r 480 360`, N
+  submissions per calibration): the grader's power where homework is graded.  The
+  scene's light is clipped in every PNG, so the near-clip case is in all of them.
 
 `--quick` keeps to a few configs and trials and finishes in minutes on 2 cores with coarse
 figures; the full run takes hours and resumes from its cache (`.cache/bench-calibration`,
@@ -65,6 +67,7 @@ REFERENCE_BOOST = 16       # the fixed reference has this many times the preset'
 CONFIDENCE = 0.95
 GLOSSY = ("CBspheres_microfacet_al_ag", "CBbunny_microfacet_cu")
 CACHE = caches.ROOT / "bench-calibration"
+COURSE_VIEW = "-s 64 -l 4 -m 5 -r 480 360"
 
 
 @dataclass(frozen=True)
@@ -118,6 +121,14 @@ def transport_scaled(result: RenderResult, keep: np.ndarray, factor: float) -> R
                         result.count, dict(result.stats), extra)
 
 
+def _sees_a_light(run: SceneRun, config: Config, ref_cache: Path) -> np.ndarray:
+    """(H,W): the pixels whose zero-bounce image is not black, which a transport-only bias
+    leaves alone."""
+    seen = render_reference(run, config.with_(max_depth=0, adaptive_batch=0), 16,
+                            cache_dir=ref_cache)
+    return luminance(seen.mean) > 0
+
+
 def _trial_cache(run: SceneRun, config: Config, preset: Preset) -> Path:
     cfg = config.key()
     cfg.pop("seed")
@@ -135,15 +146,12 @@ def gate_trials(run: SceneRun, config: Config, preset: Preset, size: Size, *,
     if len(done) >= size.trials:
         return done[: size.trials]
     ref = render_reference(run, config, preset.ref_spp * REFERENCE_BOOST, cache_dir=ref_cache)
-    seen = render_reference(run, config.with_(max_depth=0, adaptive_batch=0), 16,
-                            cache_dir=ref_cache)
-    keep = luminance(seen.mean) > 0
-    judge_ref = ref  # both stages against the same fixed reference (see the docstring)
+    keep = _sees_a_light(run, config, ref_cache)
     for i in range(len(done), size.trials):
         cfg = config.with_(seed=TRIAL_SEED + i)
         ours = render_ours(run, cfg)
         biases = (0.0, *BIASES) if i < size.power_trials else (0.0,)
-        firsts = {b: compare(transport_scaled(ours, keep, 1 - b), judge_ref,
+        firsts = {b: compare(transport_scaled(ours, keep, 1 - b), ref,
                              block=preset.block, stopped=cfg.adaptive, measure=False)
                   for b in biases}
         second = None
@@ -152,7 +160,7 @@ def gate_trials(run: SceneRun, config: Config, preset: Preset, size: Size, *,
         trial = {"seed": cfg.seed, "verdicts": {}}
         for b, first in firsts.items():
             conf = None if second is None else compare(
-                transport_scaled(second, keep, 1 - b), judge_ref, block=preset.block,
+                transport_scaled(second, keep, 1 - b), ref, block=preset.block,
                 stopped=cfg.adaptive, measure=False)
             trial["verdicts"][f"{b:g}"] = {f"{a:g}": procedure(first, conf, a)
                                            for a in ALPHAS}
@@ -224,6 +232,7 @@ def grader_trials(run: SceneRun, config: Config, size: Size, *, ref_cache: Path)
     calibrated graders."""
     ref = render_reference(run, config, reference_spp(config.spp, grading=True),
                            cache_dir=ref_cache)
+    keep = _sees_a_light(run, config, ref_cache)
     h, w = config.height, config.width
     quadrant = np.zeros((h, w), bool)
     quadrant[h // 2:, : w // 2] = True
@@ -241,7 +250,7 @@ def grader_trials(run: SceneRun, config: Config, size: Size, *, ref_cache: Path)
             mean = render_ours(run, config.with_(seed=seed)).mean
             noisy = render_ours(run, config.with_(seed=seed, spp=max(1, config.spp // 4))).mean
             for kind, (b, where) in kinds.items():
-                f = np.where(where, 1 - b, 1.0) if where is not None else np.full((h, w), 1 - b)
+                f = np.where((where if where is not None else True) & ~keep, 1 - b, 1.0)
                 codes = encode_cs184((noisy if kind == "noisier" else mean) * f[..., None])
                 sub = Submission(Path(f"{kind}-{c}-{s}.png"), "png",
                                  with_luminance(code_values(codes)), codes)
@@ -315,12 +324,24 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--out", type=Path, default=Path("reports") / "calibration.json",
                     help="where to write calibration.json (default: %(default)s)")
     ap.add_argument("--no-grader", action="store_true", help="only the gates")
+    ap.add_argument("--course-power", type=int, metavar="N",
+                    help="only the grader at the course's view, N submissions per "
+                         "calibration (2 calibrations)")
     args = ap.parse_args(argv)
     if args.out.is_dir():
         raise UserError("is a folder; give the path of the JSON file", where="--out")
     size = SIZES["quick" if args.quick else "full"]
-    result = run_bench(size, PRESETS["ci"], grader=not args.no_grader)
-    result["size"] = "quick" if args.quick else "full"
+    if args.course_power:
+        t0 = time.perf_counter()
+        run = SceneRun.load(course_scenes_dir() / "sky" / "CBspheres_lambertian.dae")
+        result = {"course_power": grader_trials(
+            run, Config.parse(COURSE_VIEW), Size(0, 0, None, 2, args.course_power),
+            ref_cache=caches.REFERENCE)}
+        print(_grader_lines(result["course_power"]))
+        result["seconds"] = time.perf_counter() - t0
+    else:
+        result = run_bench(size, PRESETS["ci"], grader=not args.no_grader)
+        result["size"] = "quick" if args.quick else "full"
     args.out.parent.mkdir(parents=True, exist_ok=True)
     write_text(args.out, jsonio.dumps(result, indent=1))
     print(f"calibration.json: {args.out} ({result['seconds']:.0f} s)")
