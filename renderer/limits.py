@@ -96,6 +96,8 @@ BOUNDS: dict[str, Bound] = {
     "--repeat": Bound(int, 1, 1000),
     "--brute-budget": Bound(float, 1.0, 1e15),
     "--big": Bound(int, 0, 1 << 26),            # 0: no build-time scene
+    "--trials": Bound(int, 1, 100_000),
+    "--course-power": Bound(int, 1, 10_000),
 }
 
 

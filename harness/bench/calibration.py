@@ -36,7 +36,7 @@ import argparse
 import json
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -49,9 +49,11 @@ from harness.grade.calibrate import calibrate, code_values, with_luminance
 from harness.grade.submission import Submission
 from harness.pipeline import SceneRun, render_ours, render_reference
 from harness.plan import CONFIRM_FACTOR, PRESETS, Preset, confirm_config, reference_spp
+from harness.report.calibration import SOURCE
+from renderer import fsutil, limits
 from renderer.cli import ArgumentParser, run_cli
 from renderer.config import Config
-from renderer.errors import UserError
+from renderer.errors import UserError, printable
 from renderer.fsutil import write_text
 from renderer.imageio import encode_cs184
 from renderer.result import LUMINANCE_MOMENTS, RenderResult
@@ -321,31 +323,55 @@ def main(argv: list[str]) -> int:
     ap = ArgumentParser(prog="python -m harness.bench calibration", description=__doc__,
                         formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="a few configs and trials (minutes)")
-    ap.add_argument("--out", type=Path, default=Path("reports") / "calibration.json",
-                    help="where to write calibration.json (default: %(default)s)")
+    ap.add_argument("--preset", choices=sorted(PRESETS), default="ci",
+                    help="the comparison settings (default: the gates', %(default)s)")
+    ap.add_argument("--scenes", type=Path, nargs="+",
+                    help="scenes to measure (default: the bundled ones and the course's two "
+                         "microfacet scenes)")
+    ap.add_argument("--trials", type=limits.flag("--trials"),
+                    help="trials per config (default: 60 with --quick, else 200)")
+    ap.add_argument("--out", type=Path, default=SOURCE,
+                    help="the JSON to write (default: %(default)s, which the report reads)")
     ap.add_argument("--no-grader", action="store_true", help="only the gates")
-    ap.add_argument("--course-power", type=int, metavar="N",
-                    help="only the grader at the course's view, N submissions per "
-                         "calibration (2 calibrations)")
+    ap.add_argument("--course-power", type=limits.flag("--course-power"), metavar="N",
+                    help="only the grader at the course's view, N submissions for each of 2 "
+                         "calibrations; kept beside the gates' figures in --out")
     args = ap.parse_args(argv)
     if args.out.is_dir():
         raise UserError("is a folder; give the path of the JSON file", where="--out")
+    for path in args.scenes or []:
+        fsutil.regular_file(path, "scene file")
+    previous = _read(args.out)
     size = SIZES["quick" if args.quick else "full"]
+    if args.trials:
+        size = replace(size, trials=args.trials,
+                       power_trials=min(size.power_trials, args.trials))
+    t0 = time.perf_counter()
     if args.course_power:
-        t0 = time.perf_counter()
         run = SceneRun.load(course_scenes_dir() / "sky" / "CBspheres_lambertian.dae")
-        result = {"course_power": grader_trials(
-            run, Config.parse(COURSE_VIEW), Size(0, 0, None, 2, args.course_power),
-            ref_cache=caches.REFERENCE)}
-        print(_grader_lines(result["course_power"]))
-        result["seconds"] = time.perf_counter() - t0
+        power = grader_trials(run, Config.parse(COURSE_VIEW),
+                              Size(0, 0, None, 2, args.course_power),
+                              ref_cache=caches.REFERENCE)
+        print(_grader_lines(power))
+        result = {**previous, "course_power": {**power, "seconds": time.perf_counter() - t0}}
     else:
-        result = run_bench(size, PRESETS["ci"], grader=not args.no_grader)
+        result = run_bench(size, PRESETS[args.preset], scenes=args.scenes,
+                           grader=not args.no_grader)
         result["size"] = "quick" if args.quick else "full"
+        if "course_power" in previous:
+            result["course_power"] = previous["course_power"]
     args.out.parent.mkdir(parents=True, exist_ok=True)
     write_text(args.out, jsonio.dumps(result, indent=1))
-    print(f"calibration.json: {args.out} ({result['seconds']:.0f} s)")
+    print(f"{printable(str(args.out))}: written ({time.perf_counter() - t0:.0f} s)")
     return 0
+
+
+def _read(path: Path) -> dict:
+    """What an earlier run wrote there ({} when nothing readable is)."""
+    try:
+        return json.loads(path.read_text()) if path.is_file() else {}
+    except (OSError, ValueError):
+        return {}
 
 
 if __name__ == "__main__":

@@ -76,11 +76,17 @@ def calibration_section(folder: Path, source: Path = SOURCE) -> dict:
     if not source.is_file():
         return {"available": False, "source": str(source)}
     try:
-        data = json.loads(source.read_text())
-        configs = data["configs"]
-    except (OSError, ValueError, KeyError) as err:
+        return {"available": True, "source": str(source),
+                **_section(json.loads(source.read_text()), folder)}
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as err:
         return {"available": False, "source": str(source),
                 "error": f"{type(err).__name__}: {err}"}
+
+
+def _section(data: dict, folder: Path) -> dict:
+    """The section from calibration.json's content; KeyError or TypeError where it is
+    shaped differently."""
+    configs = data["configs"]
     alphas = [f"{a:g}" for a in data["alphas"]]
     rows = []
     for c in configs:
@@ -93,16 +99,20 @@ def calibration_section(folder: Path, source: Path = SOURCE) -> dict:
                      percent(p90, ".1f", "%")])
     _qq_plot(folder / "calibration-qq.svg", configs)
     _power_plot(folder / "calibration-power.svg", configs, alphas[0])
-    grader = data.get("grader")
-    grader_rows = []
-    if grader:
-        for kind, v in grader["kinds"].items():
-            grader_rows.append([kind, str(v["n"]), _rate(v, v["n"]), str(v["cannot tell"])])
-    return {"available": True, "source": str(source), "size": data.get("size", "?"),
+    grader, course = data.get("grader"), data.get("course_power")
+    return {"size": data.get("size", "?"),
             "preset": data["preset"], "seconds": data.get("seconds"),
             "trial_seed": data["trial_seed"], "alphas": alphas,
             "columns": ["scene", "config", "trials",
                         *(f"biased at α = {a} (95% bound)" for a in alphas),
                         f"cannot tell at α = {alphas[0]}", "50% power", "90% power"],
             "rows": rows, "qq": "calibration-qq.svg", "power": "calibration-power.svg",
-            "grader": grader, "grader_rows": grader_rows}
+            "grader": grader, "grader_rows": _grader_rows(grader),
+            "course": course, "course_rows": _grader_rows(course)}
+
+
+def _grader_rows(grader: dict | None) -> list[list[str]]:
+    if not grader:
+        return []
+    return [[kind, str(v["n"]), _rate(v, v["n"]), str(v["cannot tell"])]
+            for kind, v in grader["kinds"].items()]
