@@ -2,7 +2,7 @@
 the report share.
 
 A `SceneRun` holds what is computed once per scene (the loaded scene, its BVH, its plan);
-`judge` renders ours, fetches or renders the Mitsuba reference, and compares them in two
+`judge` renders ours, fetches or renders the Mitsuba reference, and compares them in
 stages (a rejection is confirmed at more samples before it counts); `run_config` does that
 for a planned config with the settings of a `harness.plan.Preset` (resolution, spp on both
 sides, block size, α).
@@ -22,6 +22,7 @@ from harness.mitsuba.reference import reference
 from harness.plan import (
     CONFIRM_BUDGET,
     CONFIRM_FACTOR,
+    CONFIRM_STAGES,
     Plan,
     Planned,
     Preset,
@@ -107,34 +108,40 @@ def render_reference(run: SceneRun, config: Config, ref_spp: int, *,
 def judge(run: SceneRun, config: Config, ref_spp: int, ours: Callable[[Config], RenderResult],
           *, block: int, alpha: float, cache_dir: Path = DEFAULT_CACHE,
           refresh: bool = False) -> tuple[RenderResult, RenderResult, Comparison]:
-    """The two-stage test of `ours` (a function rendering a config) against the reference:
+    """The staged test of `ours` (a function rendering a config) against the reference:
     our render of `config`, its reference, their comparison, whose verdict is the whole
     procedure's.
 
-    Why two stages: where our estimator is heavy-tailed (light sampling of glossy surfaces
+    Why stages: where our estimator is heavy-tailed (light sampling of glossy surfaces
     without MIS, hemisphere sampling near small lights), a block that has not yet drawn its
     rare bright paths has a low mean and a small sample variance, while Mitsuba's MIS
     reference is light-tailed; Welch's t is then far more often "too dark" than α says.  So
-    a rejection is re-tested with CONFIRM_FACTOR × the samples on both sides under fresh
-    seeds (harness.plan.confirm_config), where the block means' skewness is a quarter, and
-    the verdict is `biased` only if that test rejects too.  The false-alarm rate of the
-    procedure is at most the second test's, P(first ∧ second) ≤ P(second) ≤ α, whatever
-    the first stage does; a real bias passes both (the second has twice the resolution).
-    Beyond CONFIRM_BUDGET samples the verdict is `cannot tell`, never `biased`; so is a
-    confirmation whose rejected blocks are all too skewed for the t-test to hold
-    (harness.compare.SKEW_MAX)."""
+    a rejection is re-tested with CONFIRM_FACTOR × our samples under fresh seeds
+    (harness.plan.confirm_config), against a fresh reference of CONFIRM_FACTOR × its spp,
+    where a block mean's skewness is a quarter; a rejection there is tested again the same
+    way, up to CONFIRM_STAGES times.  The last stage decides: `consistent` if it does not
+    reject, `biased` if it rejects in a block whose mean is near enough to normal
+    (harness.compare.SKEW_MAX), `cannot tell` if every block it rejects is too skewed, or if
+    the next stage would pass CONFIRM_BUDGET samples.  Each stage is a valid level-α test
+    on its own, so the procedure's false-alarm rate is at most its last stage's:
+    P(all reject) ≤ P(last rejects) ≤ α, whatever the earlier ones do; a real bias passes
+    them all (each has more samples than the one before)."""
     test = ours(config)
     ref = render_reference(run, config, ref_spp, cache_dir=cache_dir, refresh=refresh)
     first = compare(test, ref, block=block, alpha=alpha, stopped=config.adaptive)
-    if first.welch.reject:
-        again = confirm_config(config)
-        spp2 = ref_spp * CONFIRM_FACTOR
-        if config.width * config.height * (again.spp + spp2) > CONFIRM_BUDGET:
-            first.over_budget = again.spp
-        else:
-            ref2 = render_reference(run, again, spp2, cache_dir=cache_dir, refresh=refresh)
-            first.confirmation = compare(ours(again), ref2, block=block, alpha=alpha,
-                                         stopped=config.adaptive)
+    stage, cfg = first, config
+    for _ in range(CONFIRM_STAGES):
+        if not stage.welch.reject or (stage is not first and stage.verdict != "biased"):
+            break   # consistent, or only too-skewed blocks reject: nothing to confirm
+        cfg = confirm_config(cfg)
+        spp = ref_spp * CONFIRM_FACTOR
+        if cfg.width * cfg.height * (cfg.spp + spp) > CONFIRM_BUDGET:
+            stage.over_budget = cfg.spp
+            break
+        ref_k = render_reference(run, cfg, spp, cache_dir=cache_dir, refresh=refresh)
+        stage.confirmation = compare(ours(cfg), ref_k, block=block, alpha=alpha,
+                                     stopped=config.adaptive)
+        stage = stage.confirmation
     return test, ref, first
 
 

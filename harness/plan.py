@@ -157,11 +157,17 @@ def reference_config(config: Config, spp: int) -> Config:
     return config.with_(spp=spp, adaptive_batch=0, seed=config.seed + REFERENCE_SEED)
 
 
-# The confirmation stage of a two-sample test (harness.pipeline.judge): a first-stage
-# rejection is re-tested at CONFIRM_FACTOR × the samples on both sides, under fresh seeds, and
-# only a rejection there too makes `biased`.  Unless both renders together would exceed
-# CONFIRM_BUDGET samples: then the verdict is `cannot tell`, with the spp that would decide.
+# The confirmation stages of a two-sample test (harness.pipeline.judge): a rejection is
+# re-tested at CONFIRM_FACTOR × our samples (and CONFIRM_FACTOR × the reference's spp) under
+# fresh seeds, up to CONFIRM_STAGES times, and the last stage decides.  Unless both renders
+# of a stage together would exceed CONFIRM_BUDGET samples: then the verdict is `cannot
+# tell`, with the spp that would decide.  Two confirmations, because one was measured not to
+# be enough: on CBspheres_microfacet_al_ag `-m 2` (the gates' preset) a floor block lit
+# through the light's reflection in the metal spheres still misses 1.2% of its light at
+# 1,024 spp in about a third of the renders, with its mean's skewness underestimated below
+# 0.2, while at 16,384 spp the skewness shows (≈ 0.4) and the block agrees.
 CONFIRM_FACTOR = 16
+CONFIRM_STAGES = 2
 CONFIRM_SEED = 2_000_029
 CONFIRM_BUDGET = 10**9
 

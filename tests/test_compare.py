@@ -425,3 +425,20 @@ def test_the_confirmation_decides_and_is_said():
     first.confirmation = None
     first.over_budget = 4096
     assert first.verdict == "cannot tell" and "-s 4096" in first.summary()
+
+
+def test_the_last_of_several_stages_decides():
+    """Stage 1 and 2 reject, the third does not: consistent, and the paragraph names every
+    stage; if the third rejects too, biased."""
+    mu = gradient(32, 32)
+    ref = render(mu, 1024, 1)
+    darker = RenderResult(render(mu, 64, 2).sum * 0.9, render(mu, 64, 2).sum_sq * 0.81,
+                          np.full(mu.shape, 64))
+    first = compare.compare(darker, ref, block=8)
+    first.confirmation = compare.compare(darker, ref, block=8)
+    first.confirmation.confirmation = compare.compare(render(mu, 1024, 3), ref, block=8)
+    assert first.verdict == "consistent"
+    text = first.summary()
+    assert text.startswith("CONSISTENT after confirmation") and text.count("rejected") == 2
+    first.confirmation.confirmation = compare.compare(darker, ref, block=8)
+    assert first.verdict == "biased" and "Confirmed" in first.summary()

@@ -48,7 +48,14 @@ from harness.grade import Grader
 from harness.grade.calibrate import calibrate, code_values, with_luminance
 from harness.grade.submission import Submission
 from harness.pipeline import SceneRun, render_ours, render_reference
-from harness.plan import CONFIRM_FACTOR, PRESETS, Preset, confirm_config, reference_spp
+from harness.plan import (
+    CONFIRM_FACTOR,
+    CONFIRM_STAGES,
+    PRESETS,
+    Preset,
+    confirm_config,
+    reference_spp,
+)
 from harness.report.calibration import SOURCE
 from renderer import fsutil, limits
 from renderer.cli import ArgumentParser, run_cli
@@ -103,13 +110,18 @@ def rejected_validly(cmp: Comparison, alpha: float) -> tuple[bool, bool]:
     return bool(rej.any()), bool((rej & ~cmp.skewed_blocks).any())
 
 
-def procedure(first: Comparison, second: Comparison | None, alpha: float) -> str:
-    """The gates' verdict at level α from both stages (harness.pipeline.judge, re-run at
-    another α without re-rendering)."""
-    if not rejected_validly(first, alpha)[0]:
+def procedure(chain: list[Comparison], alpha: float) -> str:
+    """The gates' verdict at level α from the stages rendered so far (harness.pipeline.judge,
+    re-run at another α without re-rendering): "pending" when it needs another stage."""
+    if not rejected_validly(chain[0], alpha)[0]:
         return "consistent"
-    rej, valid = rejected_validly(second, alpha)
-    return "consistent" if not rej else "biased" if valid else "cannot tell"
+    for stage in chain[1:]:
+        rej, valid = rejected_validly(stage, alpha)
+        if not rej:
+            return "consistent"
+        if not valid:
+            return "cannot tell"
+    return "biased" if len(chain) > CONFIRM_STAGES else "pending"
 
 
 def transport_scaled(result: RenderResult, keep: np.ndarray, factor: float) -> RenderResult:
@@ -136,6 +148,7 @@ def _trial_cache(run: SceneRun, config: Config, preset: Preset) -> Path:
     cfg.pop("seed")
     key = identity.key({"format": FORMAT, "scene": identity.scene_digest(run.scene),
                         "config": cfg, "preset": preset.name, "biases": list(BIASES),
+                        "stages": CONFIRM_STAGES, "factor": CONFIRM_FACTOR,
                         "renderer": identity.renderer_digest()})
     return CACHE / f"{key}.json"
 
@@ -151,27 +164,23 @@ def gate_trials(run: SceneRun, config: Config, preset: Preset, size: Size, *,
     keep = _sees_a_light(run, config, ref_cache)
     for i in range(len(done), size.trials):
         cfg = config.with_(seed=TRIAL_SEED + i)
-        ours = render_ours(run, cfg)
         biases = (0.0, *BIASES) if i < size.power_trials else (0.0,)
-        firsts = {b: compare(transport_scaled(ours, keep, 1 - b), ref,
-                             block=preset.block, stopped=cfg.adaptive, measure=False)
-                  for b in biases}
-        second = None
-        if any(rejected_validly(c, max(ALPHAS))[0] for c in firsts.values()):
-            second = render_ours(run, confirm_config(cfg))
-        trial = {"seed": cfg.seed, "verdicts": {}}
-        for b, first in firsts.items():
-            conf = None if second is None else compare(
-                transport_scaled(second, keep, 1 - b), ref, block=preset.block,
-                stopped=cfg.adaptive, measure=False)
-            trial["verdicts"][f"{b:g}"] = {f"{a:g}": procedure(first, conf, a)
-                                           for a in ALPHAS}
-        null = firsts[0.0]
-        wt = null.welch
+        chains: dict[float, list[Comparison]] = {b: [] for b in biases}
+        while cfg is not None:
+            stage = render_ours(run, cfg)
+            for b in biases:
+                chains[b].append(compare(transport_scaled(stage, keep, 1 - b), ref,
+                                         block=preset.block, stopped=cfg.adaptive,
+                                         measure=False))
+            more = any(procedure(c, max(ALPHAS)) == "pending" for c in chains.values())
+            cfg = confirm_config(cfg) if more else None
+        trial = {"seed": TRIAL_SEED + i, "verdicts": {
+            f"{b:g}": {f"{a:g}": procedure(c, a) for a in ALPHAS} for b, c in chains.items()}}
+        wt = chains[0.0][0].welch
         trial["block_p"] = [float(p) for p in wt.p[wt.tested]]
         worst = np.unravel_index(np.argmin(np.where(wt.tested, wt.p, 2.0)), wt.p.shape)
         trial["sign"] = "dark" if wt.estimate[worst] < 0 else "bright"
-        trial["confirmed"] = second is not None
+        trial["stages"] = max(len(c) for c in chains.values())
         done.append(trial)
         write_text(path, jsonio.dumps(done, indent=None))
     return done

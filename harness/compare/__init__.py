@@ -282,24 +282,34 @@ class Comparison:
 
     def summary(self) -> str:
         """One paragraph: the verdict, where the disagreement is and how large, the metrics;
-        with a second stage, what the first found and what the confirmation made of it."""
+        with confirmation stages, what each earlier one found and what the last made of
+        it."""
+        chain = [self]
+        while chain[-1].confirmation is not None:
+            chain.append(chain[-1].confirmation)
+        last = chain[-1]
+        if last is self:
+            return self._single_summary()
+        history = "; ".join(
+            f"at {c.spp} spp {int(c.welch.rejected.sum())} of {c.welch.n_tests} tests "
+            f"rejected (smallest adjusted p = {c.welch.p_family:.2g})" for c in chain[:-1])
+        if last.verdict == "consistent":
+            return (f"CONSISTENT after confirmation: {history}, but re-tested at {last.spp} "
+                    f"spp under fresh seeds nothing rejects (smallest adjusted p = "
+                    f"{last.welch.p_family:.2g}): the earlier rejections were the noise of a "
+                    f"heavy-tailed estimator, not a bias. {last._stage_summary(verdict=False)}")
+        if last.verdict == "cannot tell":
+            return f"{last._single_summary()} (Before that, {history}.)"
+        return (f"{last._stage_summary()} Confirmed: {history}, and this test, at "
+                f"{last.spp} spp under fresh seeds, rejects too.")
+
+    def _single_summary(self) -> str:
+        """This stage's paragraph, as if it were the only one."""
         wt = self.welch
-        first = (f"the first test, at {self.spp} spp, rejected {int(wt.rejected.sum())} of "
-                 f"{wt.n_tests} tests (smallest adjusted p = {wt.p_family:.2g})")
-        second = self.confirmation
-        if second is not None:
-            if second.verdict == "consistent":
-                return (f"CONSISTENT after confirmation: {first}, but re-tested at "
-                        f"{second.spp} spp under fresh seeds nothing rejects (smallest "
-                        f"adjusted p = {second.welch.p_family:.2g}): the first rejection was "
-                        f"the noise of a heavy-tailed estimator, not a bias. "
-                        f"{second._stage_summary(verdict=False)}")
-            if second.verdict == "cannot tell":
-                return f"{second.summary()} (Before that, {first}.)"
-            return (f"{second._stage_summary()} Confirmed: {first}, and this test, at "
-                    f"{second.spp} spp under fresh seeds, rejects too.")
         if self.verdict != "cannot tell":
             return self._stage_summary()
+        found = (f"At {self.spp} spp {int(wt.rejected.sum())} of {wt.n_tests} tests reject "
+                 f"(smallest adjusted p = {wt.p_family:.2g})")
         if self.over_budget is not None:
             why = (f"A rejection counts only when a render at {CONFIRM_FACTOR}× the samples "
                    f"under fresh seeds confirms it, here {self.over_budget} spp, which is "
@@ -311,8 +321,7 @@ class Comparison:
                    f"estimator whose block has not yet drawn its rare bright paths reads "
                    f"too dark with too small a variance.  At about -s {self.needed_spp} "
                    f"the test could decide.")
-        return (f"CANNOT TELL: {first[0].upper()}{first[1:]}. {why} "
-                f"{self._stage_summary(verdict=False)}")
+        return f"CANNOT TELL: {found}. {why} {self._stage_summary(verdict=False)}"
 
     def _stage_summary(self, verdict: bool = True) -> str:
         """This stage alone; verdict=False leaves out its first sentence (the verdict)."""
