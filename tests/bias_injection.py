@@ -38,14 +38,16 @@ def direct_without_cosine(scene: Scene, config: Config, accel: Accel,
     cam = camera or place(scene, config.width, config.height)
     h, w, n = config.height, config.width, config.spp
     rng = np.random.default_rng(config.seed + 7919)
-    rows, cols = np.mgrid[0:h, 0:w]
     total = np.zeros((h, w, 3))
     total_sq = np.zeros((h, w, 3))
     lights = scene.lights
     area = np.flatnonzero(lights.kind == LIGHT_AREA)
     eps = 1e-4 * scene.diagonal()
-    for _ in range(n):
-        u, v = rng.random((2, h, w))
+    chunk = max(1, min(n, (1 << 18) // (h * w)))  # samples per pass: ~256k rays at once
+    for start in range(0, n, chunk):
+        m = min(chunk, n - start)
+        rows, cols = (np.broadcast_to(g, (m, h, w)) for g in np.mgrid[0:h, 0:w])
+        u, v = rng.random((2, m, h, w))
         d = cam.ray_directions((cols + u) / w, (h - 1 - rows + v) / h).reshape(-1, 3)
         o = np.broadcast_to(cam.position, d.shape).copy()
         t, prim = trace_rays(accel, o, d, cam.nclip, cam.fclip)
@@ -78,9 +80,9 @@ def direct_without_cosine(scene: Scene, config: Config, accel: Accel,
             t_l, facing = _hit_parallelogram(o, d, lights, i)
             seen = facing & (t_l < np.where(hit, t, np.inf))
             value = np.where(seen[:, None], lights.radiance[i], value)
-        value = value.reshape(h, w, 3)
-        total += value
-        total_sq += value * value
+        value = value.reshape(m, h, w, 3)
+        total += value.sum(axis=0)
+        total_sq += (value * value).sum(axis=0)
     return RenderResult(total, total_sq, np.full((h, w), n, np.int64))
 
 
