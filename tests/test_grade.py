@@ -18,6 +18,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import re
 import time
 from pathlib import Path
 
@@ -194,7 +195,97 @@ def test_censoring_near_the_clip_is_not_judged_on_unclipped_pixels():
     g = grader.grade(as_png(spp_mean(mu, 7, rel_var=rel_var) * 0.9))
     assert g.verdict == "biased", g.summary
     whole = g.family.pooled_by_name("whole")
-    assert abs(whole.estimate + 0.1) < 4 * whole.se
+    assert abs(whole.scale + 0.1) < 4 * whole.scale_se      # the radiance scale, to 1st order
+    # every block clips at times: no radiance bias, and the clipped image's is smaller
+    assert whole.radiance_pixels == 0 and -0.1 < whole.estimate < 0
+    assert "in the clipped image" in g.summary
+
+
+def near_clip() -> np.ndarray:
+    """A ramp from a quarter of the clip level to above it (THRESHOLDS[255] ≈ 0.707)."""
+    base = 0.25 + 0.75 * np.mgrid[0:H, 0:W][1] / W
+    return np.stack([base, 0.9 * base, 0.8 * base], axis=-1)
+
+
+@pytest.fixture(scope="module")
+def clip_grader():
+    mu = near_clip()
+    return mu, Grader(reference_of(mu, rel_var=4.0), calibration_of(mu, rel_var=4.0))
+
+
+def test_noisier_submission_near_the_clip_is_consistent_and_a_darker_one_biased(clip_grader):
+    """Half the spp: E[min(X, clip)] is lower at twice the noise, so judged against our
+    noise a correct render reads several percent too dark (the trap, shown first).  The
+    null rebuilt at the submission's noise (NullModel.widened) calls it consistent, and
+    still finds the same render 3% darker."""
+    mu, grader = clip_grader
+    subs = [as_png(spp_mean(mu, 7100 + s, spp=SPP // 2, rel_var=4.0)) for s in range(20)]
+    ours = grader.null("png")
+    trap = (subs[0].values - ours.expected)[..., 3].sum() / ours.expected[..., 3].sum()
+    assert trap < -0.03
+    grades = [grader.grade(sub) for sub in subs]
+    assert sum(g.verdict == "biased" for g in grades) <= fa_bound(len(grades))
+    assert all(1.5 < g.noise_ratio < 2.7 for g in grades), [g.noise_ratio for g in grades]
+    assert set(grades[0].noise_ratios) == {"whole", "lit", "shadowed"}
+    for s in range(3):
+        g = grader.grade(as_png(0.97 * spp_mean(mu, 7200 + s, spp=SPP // 2, rel_var=4.0)))
+        assert g.verdict == "biased", g.summary
+
+
+def test_scaled_image_near_the_clip_reports_its_radiance_bias(clip_grader):
+    """×1.3 near the clip: the clipped image's bias is smaller (a clipped pixel cannot show
+    it); the radiance bias, on the blocks a correct render never clips, is the 30%, and
+    each figure is labelled with its basis."""
+    mu, grader = clip_grader
+    g = grader.grade(as_png(1.3 * spp_mean(mu, 7300, rel_var=4.0)))
+    assert g.verdict == "biased"
+    whole = g.family.pooled_by_name("whole")
+    assert 0 < whole.radiance_pixels < whole.pixels
+    assert abs(whole.radiance - 0.3) < 4 * whole.radiance_se, g.summary
+    assert whole.estimate < whole.radiance - 4 * whole.se
+    assert "too bright in radiance" in g.summary and "the clipped image" in g.summary
+    d = g.to_dict()["regions"]["whole"]
+    assert d["radiance_bias"] == whole.radiance and d["relative_bias"] == whole.estimate
+
+
+def test_all_black_one_bit_png_is_never_beyond_minus_100_percent(clip_grader, tmp_path):
+    """A student's all-black PNG as lodepng writes it (1-bit greyscale): every bias it is
+    given is ≥ −100%, on either basis, though the first-order scale fit reads below it."""
+    _, grader = clip_grader
+    path = tmp_path / "black.png"
+    Image.fromarray(np.zeros((H, W), dtype=bool)).save(path)
+    assert Image.open(path).mode == "1"
+    g = grader.grade(read_submission(path, W, H))
+    assert g.verdict == "biased"
+    assert g.family.pooled_by_name("whole").scale < -1.0      # the old figure's basis
+    d = g.to_dict()
+    for reg in [*d["regions"].values(), d["differs"]]:
+        assert reg["relative_bias"] >= -1.0, reg
+        assert reg["radiance_bias"] is None or reg["radiance_bias"] >= -1.0, reg
+    shown = [float(x) for x in re.findall(r"(\d+\.\d)% too dark", g.summary)]
+    assert shown and max(shown) <= 100.0, g.summary
+
+
+def test_detectable_bias_is_found_with_the_stated_probability(synthetic):
+    """The stated figure is the 90%-power point of a uniform global scale: submissions that
+    much darker (seeds used nowhere else) are found at least that often, up to binomial
+    slack; at the old 50%-power point (z_crit·se) they are found less often."""
+    mu, _, grader = synthetic
+    g0 = grader.grade(as_png(spp_mean(mu, 7400)))
+    d = g0.to_dict()
+    assert d["min_detectable_power"] == 0.9 and "uniform global scale" in d[
+        "min_detectable_kind"]
+    assert "detected with 90% probability" in g0.summary
+    n = 20
+    z_crit = sps.norm.isf(ALPHA / (2 * g0.family.n_tests))
+    found = {}
+    for name, bias in (("90%", g0.min_detectable),
+                       ("50%", g0.min_detectable * z_crit / (z_crit + sps.norm.ppf(0.9)))):
+        found[name] = sum(grader.grade(as_png(spp_mean(mu, 7500 + s) * (1 - bias))).verdict
+                          == "biased" for s in range(n))
+    print(f"detectable bias {g0.min_detectable:.2%}: found {found} of {n}")
+    assert found["90%"] >= sps.binom.ppf(1e-3, n, 0.9)
+    assert found["50%"] < found["90%"]
 
 
 def test_fully_clipped_image_cannot_tell_too_clipped():
@@ -484,6 +575,24 @@ def test_three_percent_darker_render_is_biased_and_located(real, tmp_path):
     whole = g.family.pooled_by_name("whole")
     assert abs(whole.estimate + 0.03) < 4 * whole.se, g.summary
     assert "too dark" in g.summary
+    assert g.cause and g.cause["name"] == "global_scale", g.summary
+
+
+@pytest.mark.slow
+def test_adaptive_submission_is_consistent_and_a_darker_one_biased(real, tmp_path):
+    """An adaptive render (-a 64 0.05, the stopping rule's bias in its pixel means) graded
+    against a centre that includes that bias: correct renders consistent, 3% darker biased."""
+    from scenes.make_scenes import SCENES_DIR
+
+    path = SCENES_DIR / "point_lit.dae"
+    group = real(path, f"-s 128 -a 64 0.05 -l 1 -m 2 -r {W} {H}")
+    assert group.grader.stopping is not None
+    verdicts = [group.grader.grade(_submit(tmp_path, _ours(path, group.config, s), f"a{s}"))
+                .verdict for s in (21, 22, 23, 24)]
+    assert verdicts.count("biased") <= fa_bound(len(verdicts)), verdicts
+    assert verdicts.count("consistent") >= 3, verdicts
+    g = group.grader.grade(_submit(tmp_path, 0.97 * _ours(path, group.config, 25), "dark"))
+    assert g.verdict == "biased", g.summary
     assert g.cause and g.cause["name"] == "global_scale", g.summary
 
 

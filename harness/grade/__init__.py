@@ -59,7 +59,7 @@ from harness.grade.calibrate import (
     stopping_bias,
     with_luminance,
 )
-from harness.grade.family import Family, Y, noise_ratio, run_family
+from harness.grade.family import Family, Pooled, Y, noise_ratio, run_family
 from harness.grade.manifest import Spec
 from harness.grade.mistakes import Candidate, candidates_for, other_truth
 from harness.grade.submission import Submission
@@ -80,6 +80,10 @@ VERDICTS = ("consistent", "biased", "cannot tell")
 EXIT = {"consistent": 0, "biased": 1, "cannot tell": 3}
 CLIPPED_SHARE = 0.5  # "too clipped" when censoring hides more than this share of the light
 REGION_NAMES = ("whole", "lit", "shadowed")  # the luminance regions, beside the channels
+OWN_NOISE = (0, 3)  # the null model's terms that are a submission's own noise (its scatter,
+#                     the quantization floor); the others are the calibration's and the centre's
+POWER = 0.9  # the detectable bias is stated at this probability of detection
+DETECTABLE_KIND = "a uniform global scale of the whole image's radiance"
 TRUTHS = (COURSE, PHYSICAL)  # the ground truths a submission is graded against
 
 
@@ -101,6 +105,7 @@ class Grade:
     display: np.ndarray = field(repr=False)
     block_bias: np.ndarray = field(repr=False)
     no_power: np.ndarray = field(repr=False)
+    noise_ratios: dict[str, float] = field(default_factory=dict)
 
     @property
     def summary(self) -> str:
@@ -109,24 +114,39 @@ class Grade:
 
     def to_dict(self) -> dict:
         fam = self.family
-        regions = {p.name: {"label": p.label, "relative_bias": p.estimate,
-                            "relative_bias_se": p.se, "p": p.p, "p_adjusted": p.p_adj,
-                            "pixels": p.pixels} for p in fam.pooled}
+        regions = {p.name: {"label": p.label, **_bias_fields(p), "p": p.p,
+                            "p_adjusted": p.p_adj, "pixels": p.pixels} for p in fam.pooled}
         rej = fam.rejected_blocks
         where = None
-        if rej.any():
+        if (d := fam.differs()) is not None:
             box = fam.blocks.bbox(rej)
-            bias, se = fam.blocks.region_bias(rej)
             where = {"bbox": list(box), "location": _location(box, fam.blocks.shape),
-                     "blocks": int(rej.sum()), "relative_bias": float(bias),
-                     "relative_bias_se": float(se)}
+                     "blocks": int(rej.sum()), **_bias_fields(d)}
         return {"verdict": self.verdict, "p_value": self.p_value, "alpha": self.alpha,
                 "correction": "holm", "n_tests": fam.n_tests, "block": fam.blocks.block,
                 "summary": self.summary, "reason": self.reason, "regions": regions,
                 "differs": where, "cause": self.cause, "noise_ratio": self.noise_ratio,
+                "noise_ratio_regions": self.noise_ratios,
                 "min_detectable_bias": self.min_detectable,
-                "censored_share": self.censored_share,
+                "min_detectable_power": POWER, "min_detectable_kind": DETECTABLE_KIND,
+                "bias_basis": BIAS_BASIS, "censored_share": self.censored_share,
                 "blocks_without_power": int(self.no_power.sum())}
+
+
+# What the relative biases in grades.json are relative to (harness.grade.family.Pooled).
+BIAS_BASIS = {
+    "relative_bias": "Σ(g − E[g]) / Σ E[g] of the clipped (censored) image: a clipped pixel "
+                     "counts at the clip level, as the PNG shows it",
+    "radiance_bias": "the same on the pixels of the blocks in which a correct render never "
+                     "clips: the bias of the radiance; null where every block clips"}
+
+
+def _bias_fields(p: Pooled) -> dict:
+    radiance = math.isfinite(p.radiance_se)
+    return {"relative_bias": p.estimate, "relative_bias_se": p.se,
+            "radiance_bias": p.radiance if radiance else None,
+            "radiance_bias_se": p.radiance_se if radiance else None,
+            "radiance_pixels": p.radiance_pixels}
 
 
 class Grader:
@@ -180,30 +200,64 @@ class Grader:
             self._candidate_centres[cand.name] = cand.expected()
         return self._candidate_centres[cand.name]
 
-    def _test(self, values: np.ndarray, null: NullModel) -> tuple[Family, np.ndarray]:
+    def _noise(self, diff: np.ndarray, terms: list[VarianceTerm], ok: np.ndarray,
+               own: Sequence[int] | None = None, unclipped: np.ndarray | None = None
+               ) -> tuple[dict[str, np.ndarray], np.ndarray]:
+        """ρ̂ per region (whole, lit, shadowed) and channel, never below 1, and as a map
+        (H,W,4): each pixel its half's, the whole image's where it lies in neither.  Per
+        half, because a submission's estimator may be noisier in its shadows only.
+        unclipped: measure it there, where the region has a block's worth of such pixels: a
+        clipped value's variance grows less than the radiance's (over all pixels near the
+        clip, a render twice as noisy as ours reads as 1.8)."""
+        rho = {}
+        for name, (_, rmask) in self.regions.items():
+            keep = ok & rmask
+            if unclipped is not None and (keep & unclipped).sum() >= self.block**2:
+                keep &= unclipped
+            rho[name] = np.maximum(noise_ratio(diff, terms, keep, self.block, own), 1.0)
+        noise = np.broadcast_to(rho["whole"], diff.shape).copy()
+        for name in REGION_NAMES[1:]:
+            noise[self.regions[name][1]] = rho[name]
+        return rho, noise
+
+    def _test(self, values: np.ndarray, null: NullModel
+              ) -> tuple[Family, dict[str, np.ndarray]]:
+        """The family of tests of a submission against `null`, at the submission's noise:
+        its own noise ratio ρ̂ per region (against `null`, where it does not clip), the
+        null rebuilt at that noise
+        (NullModel.widened: near the clip E[g] itself depends on it), and what scatter is
+        left over that (ρ̂ of the rebuilt model, ≈ 1) inflating every variance term."""
         diff = values - null.expected
         ok = self.mask & np.isfinite(diff).all(axis=-1)
-        rho = np.maximum(noise_ratio(diff, null.terms, ok, self.block), 1.0)
-        terms = [VarianceTerm(t.var * rho, t.dof) for t in null.terms]
-        fam = run_family(diff, null, terms, null.third * rho**1.5, ok, self.regions,
+        rho, noise = self._noise(diff, null.terms, ok, OWN_NOISE,
+                                 ~(null.clip_prob > 0).any(axis=-1))
+        if (noise > 1.0).any():
+            null = null.widened(noise)
+            diff = values - null.expected
+            ok = self.mask & np.isfinite(diff).all(axis=-1)
+        _, resid = self._noise(diff, null.terms, ok)
+        terms = [VarianceTerm(t.var * resid, t.dof) for t in null.terms]
+        fam = run_family(diff, null, terms, null.third * resid**1.5, ok, self.regions,
                          self.block, self.alpha)
         return fam, rho
 
     def grade(self, sub: Submission) -> Grade:
         null = self.null(sub.encoding)
         fam, rho = self._test(sub.values, null)
-        keep = self.mask
-        light = float(null.uncensored[..., Y][keep].sum())
-        censored = 1.0 - float(null.sensitivity[..., Y][keep].sum()) / light if light else 0.0
         whole = fam.pooled_by_name("whole")
-        z_crit = float(sps.norm.isf(self.alpha / (2 * max(fam.n_tests, 1))))
-        mdb = z_crit * whole.se if whole and light > 0 else math.inf
-        bt = fam.blocks
-        block_bias = np.where(bt.ref_sum > 0, bt.relative, np.nan)
+        light = whole.light if whole else 0.0
+        censored = whole.censored_share if whole else 0.0
+        # The bias detected with probability POWER: the two-sided whole-image test at its
+        # first Holm step rejects when |z| > z_crit, so a uniform scale is caught with
+        # probability ≥ POWER (the other tests only add to it) once it is
+        # (z_crit + z_POWER) standard errors of the first-order scale estimate.
+        z = float(sps.norm.isf(self.alpha / (2 * max(fam.n_tests, 1))) + sps.norm.ppf(POWER))
+        mdb = z * whole.scale_se if whole and light > 0 else math.inf
+        bt, sens = fam.blocks, fam.block_sensitivity
+        block_bias = np.where(sens > 0, bt.relative, np.nan)
         with np.errstate(divide="ignore", invalid="ignore"):
-            block_mdb = np.where(bt.ref_sum > 0, z_crit * np.sqrt(bt.var_sum) / bt.ref_sum,
-                                 0.0)
-        no_power = bt.tested & (bt.ref_sum > 0) & (block_mdb > self.resolution)
+            block_mdb = np.where(sens > 0, z * np.sqrt(bt.var_sum) / sens, 0.0)
+        no_power = bt.tested & (sens > 0) & (block_mdb > self.resolution)
 
         reason = None
         cause = None
@@ -212,20 +266,22 @@ class Grader:
             cause = self.explain(sub, fam)
         elif light > 0 and mdb > self.resolution:
             verdict = "cannot tell"
+            seen = (f"only {DETECTABLE_KIND} of {_share(mdb)} or more would be detected "
+                    f"with {POWER:.0%} probability (resolution {self.resolution:.0%})")
             if censored > CLIPPED_SHARE:
                 reason = (f"too clipped: {censored:.0%} of the ground truth's light lies in "
                           f"pixels a correct render clips (code 255, a lower bound only), so "
-                          f"a bias below {_share(mdb)} could not have been seen")
+                          f"{seen}")
             else:
-                reason = (f"too noisy: at this spp (noise ratio {rho[Y]:.2g}) a bias below "
-                          f"{_share(mdb)} could not have been seen (resolution "
-                          f"{self.resolution:.0%})")
+                reason = f"too noisy: at this spp (noise ratio {rho['whole'][Y]:.2g}) {seen}"
         else:
             verdict = "consistent"
         return Grade(path=sub.path, config=self.config, verdict=verdict, p_value=fam.p_family,
-                     alpha=self.alpha, reason=reason, family=fam, noise_ratio=float(rho[Y]),
-                     min_detectable=mdb, censored_share=censored, cause=cause,
-                     display=sub.display, block_bias=block_bias, no_power=no_power)
+                     alpha=self.alpha, reason=reason, family=fam,
+                     noise_ratio=float(rho["whole"][Y]), min_detectable=mdb,
+                     censored_share=censored, cause=cause, display=sub.display,
+                     block_bias=block_bias, no_power=no_power,
+                     noise_ratios={name: float(r[Y]) for name, r in rho.items()})
 
     def explain(self, sub: Submission, fam: Family) -> dict | None:
         """Fit the submission against the expected images of known mistakes: a free global
@@ -238,8 +294,8 @@ class Grader:
         c = self.centre
         whole = fam.pooled_by_name("whole")
         fits = []
-        if whole is not None and math.isfinite(whole.se) and whole.estimate > -1.0:
-            lam = 1.0 + whole.estimate
+        if whole is not None and math.isfinite(whole.scale_se) and whole.fitted_scale > -1.0:
+            lam = 1.0 + whole.fitted_scale
             scaled = null.recentred(lam * c.mean, lam**2 * c.var, c.dof)
             sfam, _ = self._test(sub.values, scaled)
             word = "dark" if lam < 1 else "bright"
@@ -284,9 +340,26 @@ def _share(x: float) -> str:
     return f"{100 * x:.2g}%" if math.isfinite(x) else "∞"
 
 
-def _bias_words(est: float, se: float) -> str:
+def _bias_words(est: float, se: float, basis: str = "", note: str = "") -> str:
     word = "too dark" if est < 0 else "too bright"
-    return f"{abs(est):.1%} {word} ({est:+.2%} ± {se:.2%})"
+    return f"{abs(est):.1%} {word}{basis} ({est:+.2%} ± {se:.2%}{note})"
+
+
+def _region_words(p: Pooled) -> str:
+    """A region's bias in words, saying on what basis (Pooled): the radiance bias where
+    some of its blocks never clip, labelled as such when others do; where every block
+    clips, the clipped image's, labelled as censored.  One figure where nothing clips:
+    then the two are the same."""
+    if p.radiance_pixels == p.pixels:
+        return _bias_words(p.estimate, p.se)
+    if p.radiance_pixels:
+        return _bias_words(p.radiance, p.radiance_se, " in radiance",
+                           f" on the {p.radiance_pixels / p.pixels:.0%} of its pixels in "
+                           f"blocks a correct render never clips; the clipped image "
+                           f"{p.estimate:+.1%}")
+    return _bias_words(p.estimate, p.se, " in the clipped image",
+                       ", censored: a correct render clips in every block, so the radiance "
+                       "bias cannot be estimated")
 
 
 def _summary(g: Grade) -> str:
@@ -294,22 +367,21 @@ def _summary(g: Grade) -> str:
     test = (f"{fam.n_tests} tests ({fam.blocks.n_tests} blocks of {fam.blocks.block}×"
             f"{fam.blocks.block} px, and pooled regions), Holm family-wise α = {g.alpha:g}")
     whole = fam.pooled_by_name("whole")
-    overall = f"Overall {_bias_words(whole.estimate, whole.se)}." if whole else ""
+    overall = f"Overall {_region_words(whole)}." if whole else ""
     if g.verdict == "biased":
         parts = [f"BIASED (p = {g.p_value:.2g}; {test})."]
         sig = [p for p in fam.pooled if p.p_adj <= g.alpha]
         lum = [p for p in sig if p.name in REGION_NAMES]
         sig = lum or sig     # colour channels only when luminance shows nothing
         for p in sig:
-            parts.append(f"{_bias_words(p.estimate, p.se).capitalize()} in {p.label}.")
+            parts.append(f"{_region_words(p).capitalize()} in {p.label}.")
         rej = fam.rejected_blocks
-        if rej.any():
+        if (d := fam.differs()) is not None:
             box = fam.blocks.bbox(rej)
-            bias, se = fam.blocks.region_bias(rej)
             x0, y0, x1, y1 = box
             parts.append(f"{int(rej.sum())} block(s) differ, {_location(box, fam.blocks.shape)}"
                          f" (x {x0}–{x1 - 1}, y {y0}–{y1 - 1}, row 0 = top): "
-                         f"{_bias_words(bias, se)} there.")
+                         f"{_region_words(d)} there.")
         if not sig:
             parts.append(overall)
         if g.cause:
@@ -319,8 +391,9 @@ def _summary(g: Grade) -> str:
     elif g.verdict == "cannot tell":
         parts = [f"CANNOT TELL: {g.reason} (p = {g.p_value:.2g}; {test}).", overall]
     else:
-        parts = [f"CONSISTENT with ground truth (p = {g.p_value:.2g}; {test}); a bias of "
-                 f"{_share(g.min_detectable)} or more would have been seen.", overall]
+        parts = [f"CONSISTENT with ground truth (p = {g.p_value:.2g}; {test}); "
+                 f"{DETECTABLE_KIND} of {_share(g.min_detectable)} or more would have been "
+                 f"detected with {POWER:.0%} probability.", overall]
     if g.noise_ratio > 1.5 and g.verdict != "biased":
         parts.append(f"The image is noisier than a correct render at {g.config} "
                      f"(variance ×{g.noise_ratio:.2g}): fewer samples than the config says, "
@@ -421,8 +494,13 @@ def one_line(s: Spec, grades: dict[str, Grade]) -> str:
 def _brief(g: Grade) -> str:
     whole = g.family.pooled_by_name("whole")
     bits = [f"p = {g.p_value:.3g}"]
-    if whole and math.isfinite(whole.se):
+    if whole and whole.radiance_pixels == whole.pixels and math.isfinite(whole.se):
         bits.append(f"{whole.estimate:+.1%} overall")
+    elif whole and whole.radiance_pixels:
+        bits.append(f"{whole.radiance:+.1%} overall (radiance; clipped image "
+                    f"{whole.estimate:+.1%})")
+    elif whole and math.isfinite(whole.se):
+        bits.append(f"{whole.estimate:+.1%} overall (clipped image)")
     rej = g.family.rejected_blocks
     if rej.any():
         bits.append(_location(g.family.blocks.bbox(rej), g.family.blocks.shape))

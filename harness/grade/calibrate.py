@@ -56,7 +56,7 @@ from __future__ import annotations
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -222,7 +222,9 @@ class NullModel:
     variance terms of g − expected (submission, calibration, centre, quantization floor);
     third, the third cumulant of a submission's g (its k-statistic over the replicates:
     path-tracing noise is right-skewed, see harness.grade); clip_prob (H,W,3), how often a
-    correct render clips there; centre (H,W,3), the reference radiance."""
+    correct render clips there; centre (H,W,3), the reference radiance, known with variance
+    centre_var and dof centre_dof; replicates and block, what it was built from (shared, not
+    copied), so that `widened` can rebuild it at a submission's noise."""
 
     encoding: str
     expected: np.ndarray
@@ -233,6 +235,10 @@ class NullModel:
     third: np.ndarray
     clip_prob: np.ndarray
     centre: np.ndarray
+    centre_var: np.ndarray
+    centre_dof: np.ndarray | float
+    replicates: np.ndarray = field(repr=False)
+    block: int = 8
 
     def recentred(self, centre: np.ndarray, centre_var: np.ndarray,
                   centre_dof: np.ndarray | float) -> NullModel:
@@ -243,7 +249,17 @@ class NullModel:
         terms = list(self.terms)
         terms[2] = _centre_term(self.slope, centre_var, centre_dof)
         return replace(self, expected=self.expected + shift, terms=terms,
-                       centre=np.asarray(centre, np.float64))
+                       centre=np.asarray(centre, np.float64), centre_var=centre_var,
+                       centre_dof=centre_dof)
+
+    def widened(self, noise: np.ndarray) -> NullModel:
+        """The same null hypothesis for a submission whose own noise variance is `noise`
+        (H,W,4, ≥ 1) times a correct render's at this config (fewer samples, another
+        estimator): rebuilt from the replicates widened to that noise (see `null_model`),
+        so that near the clip E[g], which depends on the noise level, and its variance
+        follow the submission's noise, not ours."""
+        return null_model(self.replicates, self.centre, self.centre_var, self.centre_dof,
+                          self.encoding, self.block, noise=noise)
 
 
 def with_luminance(x: np.ndarray) -> np.ndarray:
@@ -285,12 +301,29 @@ def _centre_term(slope: np.ndarray, centre_var: np.ndarray, centre_dof) -> Varia
     return VarianceTerm(var, np.repeat(dof[..., None], 4, axis=-1))
 
 
+def widening(noise: np.ndarray, k: int) -> np.ndarray:
+    """The factor a by which each replicate's deviation from the replicates' mean X̄ is
+    widened for a submission whose noise variance is `noise` times ours: a draw
+    X̄ + a·(X_k − X̄) deviates from the true mean with variance σ²/K + a²·σ²·(K − 1)/K,
+    which is noise·σ² for a² = (noise·K − 1)/(K − 1) (and a = 1 at noise 1)."""
+    return np.sqrt((np.asarray(noise, dtype=np.float64) * k - 1.0) / (k - 1.0))
+
+
 def null_model(replicates: np.ndarray, centre: np.ndarray, centre_var: np.ndarray,
-               centre_dof: np.ndarray | float, encoding: str, block: int = 8) -> NullModel:
+               centre_dof: np.ndarray | float, encoding: str, block: int = 8,
+               noise: np.ndarray | None = None) -> NullModel:
     """The null model of a submission encoded as `encoding` ("png": CS184 8-bit PNG, "exr":
     float32 radiance) whose expectation is `centre` (H,W,3) radiance, known with variance
     centre_var (of the mean) and dof centre_dof, from replicates (K,H,W,3); block: the
-    side of the pixel blocks over which the slope s is pooled."""
+    side of the pixel blocks over which the slope s is pooled.
+
+    noise (H,W,4), when given: the submission's own noise variance over ours per pixel and
+    channel (R, G, B used; Y follows from them).  Each replicate's deviation from X̄ is then
+    widened by `widening` before it is encoded, so that how often a correct render at the
+    submission's noise clips, and so E[g] = E[min(X, clip)], is modelled at that noise: a
+    render twice as noisy as ours at a mean of 0.8 clips more often and reads 5% darker.
+    A widened draw below 0 (a real render never is) keeps its value instead of code 0's,
+    so that the widening moves nothing but the clip."""
     if encoding not in ENCODINGS:
         raise ValueError(f"unknown encoding {encoding!r}; use one of {ENCODINGS}")
     reps = np.asarray(replicates)
@@ -299,12 +332,17 @@ def null_model(replicates: np.ndarray, centre: np.ndarray, centre_var: np.ndarra
         raise ValueError(f"a null model needs K >= 3 replicates, got {k}")
     centre = np.asarray(centre, dtype=np.float64)
     w = LUMINANCE_WEIGHTS
+    widen = None if noise is None else widening(noise[..., :3], k)
     chans = []            # per channel R, G, B: (x, g, unclipped, quant), (K,H,W) each
     for c in range(3):
         x = reps[..., c].astype(np.float64)
+        if widen is not None:
+            xbar = x.mean(0)
+            x = xbar + widen[..., c] * (x - xbar)
         if encoding == "png":
             codes = encode_fast(x)
-            chans.append((x, CODE_VALUE[codes], codes < 255, CODE_WIDTH2[codes].mean(0) / 12))
+            g = CODE_VALUE[codes] if widen is None else np.where(x < 0, x, CODE_VALUE[codes])
+            chans.append((x, g, codes < 255, CODE_WIDTH2[codes].mean(0) / 12))
         else:
             g = x.astype(np.float32).astype(np.float64)
             chans.append((x, g, np.ones(x.shape, bool), np.zeros(x.shape[1:])))
@@ -335,4 +373,4 @@ def null_model(replicates: np.ndarray, centre: np.ndarray, centre_var: np.ndarra
              _centre_term(s, centre_var, centre_dof),
              VarianceTerm(np.maximum(quant4 - var_sub, 0.0), np.inf)]
     return NullModel(encoding, expected, with_luminance(m_rgb), with_luminance(mean), s, terms,
-                     third, clip_prob, centre)
+                     third, clip_prob, centre, centre_var, centre_dof, reps, block)

@@ -9,6 +9,7 @@ Student's and a Pearson type III one with the noise's measured skewness.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -38,7 +39,20 @@ def _channel(terms: Sequence[VarianceTerm], idx) -> list[VarianceTerm]:
 
 @dataclass
 class Pooled:
-    """One pooled test over a region: relative bias estimate ± se, raw and adjusted p."""
+    """One pooled test over a region, with its relative bias on two bases, each ≥ −100%
+    for a non-negative image:
+
+    estimate ± se, Σ (g − E[g]) / Σ E[g] over the region: the bias of the clipped
+    (censored) image, each clipped pixel counted at the clip level, as a PNG shows it;
+    radiance ± radiance_se, the same over the region's blocks in which no replicate clips
+    (radiance_pixels of them): the radiance bias, where a correct render never clips and
+    g is the radiance itself; NaN where every block of the region clips;
+    scale ± scale_se, Σ (g − E[g]) / Σ m with m = dE[g]/dλ: a uniform scale of the
+    region's radiance estimated to first order, clipped pixels included (what the power
+    figure is stated in; not a bias to print: far from 1 it leaves the linear range, and
+    an all-black image reads below −100%);
+    light, Σ E[X] uncensored, and censored_share, 1 − Σ m / light, the share of the light
+    that lies in clipped pixels.  p and p_adj: the test's raw and Holm-adjusted p-values."""
 
     name: str
     label: str
@@ -47,6 +61,19 @@ class Pooled:
     p: float
     p_adj: float = 1.0
     pixels: int = 0
+    radiance: float = math.nan
+    radiance_se: float = math.inf
+    radiance_pixels: int = 0
+    scale: float = math.nan
+    scale_se: float = math.inf
+    light: float = 0.0
+    censored_share: float = 0.0
+
+    @property
+    def fitted_scale(self) -> float:
+        """The uniform radiance scale − 1 a global-scale fit starts from: the radiance bias
+        where some block never clips (exact there for a uniform scale), else Σ d / Σ m."""
+        return self.radiance if math.isfinite(self.radiance_se) else self.scale
 
 
 @dataclass
@@ -58,6 +85,8 @@ class Family:
     pooled: list[Pooled]
     alpha: float
     chi2: float
+    radiance_blocks: BlockTest      # the luminance blocks on their unclipped blocks only
+    block_sensitivity: np.ndarray   # Σ m per block: what a radiance scale moves there
 
     @property
     def n_tests(self) -> int:
@@ -80,6 +109,21 @@ class Family:
 
     def pooled_by_name(self, name: str) -> Pooled | None:
         return next((p for p in self.pooled if p.name == name), None)
+
+    def differs(self) -> Pooled | None:
+        """The rejected blocks pooled, their bias on both bases (see Pooled); None when no
+        block rejects."""
+        rej = self.rejected_blocks
+        if not rej.any():
+            return None
+        est, se = self.blocks.region_bias(rej)
+        out = Pooled("differs", "the blocks that differ", est, se, self.p_family,
+                     self.p_family, pixels=int(self.blocks.npix[rej].sum()))
+        rad = self.radiance_blocks
+        out.radiance_pixels = int(rad.npix[rej].sum())
+        if out.radiance_pixels:
+            out.radiance, out.radiance_se = rad.region_bias(rej)
+        return out
 
 
 def skewed_pvalue(z: np.ndarray, gamma: np.ndarray) -> np.ndarray:
@@ -110,33 +154,60 @@ def _skew_adjusted(bt: BlockTest, third_sum: np.ndarray) -> np.ndarray:
     return np.where(bt.se > 0, np.maximum(bt.p, skewed_pvalue(z, gamma)), bt.p)
 
 
+def unclipped_blocks(clip_prob: np.ndarray, block: int, mask: np.ndarray) -> np.ndarray:
+    """(H,W): the pixels of blocks in which no replicate clipped any pixel in any channel.
+    Chosen per block, not per pixel: a block of P pixels and K replicates without a single
+    clip has a clip probability below about 1/(K·P) in every pixel, while a pixel whose
+    K replicates merely happened not to clip is one whose replicates came out low, and
+    selecting on that would bias E[g] there."""
+    clips = (clip_prob > 0).any(axis=-1) & mask
+    return mask & (upsample(block_sum(clips.astype(np.float64), block), block,
+                            mask.shape) == 0)
+
+
 def _pooled(name: str, label: str, diff: np.ndarray, terms: list[VarianceTerm],
-            third: np.ndarray, ref: np.ndarray, mask: np.ndarray) -> Pooled | None:
+            third: np.ndarray, expected: np.ndarray, m: np.ndarray, light: np.ndarray,
+            mask: np.ndarray, unclipped: np.ndarray) -> Pooled | None:
     if not mask.any():
         return None
     big = max(mask.shape)
-    bt = block_test(diff, terms, ref=ref, block=big, mask=mask)
+    bt = block_test(diff, terms, ref=expected, block=big, mask=mask)
     est, se = bt.region_bias()
     p = _skew_adjusted(bt, block_sum(third, big, mask))
-    return Pooled(name, label, float(est), float(se), float(p.ravel()[0]),
-                  pixels=int(mask.sum()))
+    out = Pooled(name, label, float(est), float(se), float(p.ravel()[0]),
+                 pixels=int(mask.sum()), light=float(light[mask].sum()))
+    sens = float(m[mask].sum())
+    if sens > 0:
+        out.scale = float(bt.diff_sum.sum()) / sens
+        out.scale_se = float(np.sqrt(bt.var_sum.sum())) / sens
+    if out.light > 0:
+        out.censored_share = 1.0 - sens / out.light
+    keep = mask & unclipped
+    if keep.any():
+        rad = block_test(diff, terms, ref=expected, block=big, mask=keep)
+        r, r_se = rad.region_bias()
+        out.radiance, out.radiance_se, out.radiance_pixels = float(r), float(r_se), int(
+            keep.sum())
+    return out
 
 
 def run_family(diff: np.ndarray, null: NullModel, terms: list[VarianceTerm], third: np.ndarray,
                mask: np.ndarray, regions: dict[str, tuple[str, np.ndarray]], block: int,
                alpha: float) -> Family:
     """The whole family of tests of diff (H,W,4) = g(submission) − E[g]; terms and third
-    (the submission's third cumulant per pixel) already scaled to the submission's noise."""
-    m = null.sensitivity
+    (the submission's third cumulant per pixel) already scaled to the submission's noise.
+    Relative biases are on the basis Σ E[g] (see Pooled); the power figures use m."""
+    m, e, light = null.sensitivity, null.expected, null.uncensored
+    unclipped = unclipped_blocks(null.clip_prob, block, mask)
     ty = _channel(terms, Y)
-    blocks = block_test(diff[..., Y], ty, ref=m[..., Y], block=block, mask=mask, alpha=alpha)
+    blocks = block_test(diff[..., Y], ty, ref=e[..., Y], block=block, mask=mask, alpha=alpha)
     blocks.p = _skew_adjusted(blocks, block_sum(third[..., Y], block, mask))
     pooled = [p for name, (label, rmask) in regions.items()
-              if (p := _pooled(name, label, diff[..., Y], ty, third[..., Y], m[..., Y],
-                               mask & rmask))]
+              if (p := _pooled(name, label, diff[..., Y], ty, third[..., Y], e[..., Y],
+                               m[..., Y], light[..., Y], mask & rmask, unclipped))]
     for c, cname in enumerate(("red", "green", "blue")):
         p = _pooled(cname, f"the {cname} channel", diff[..., c], _channel(terms, c),
-                    third[..., c], m[..., c], mask)
+                    third[..., c], e[..., c], m[..., c], light[..., c], mask, unclipped)
         if p:
             pooled.append(p)
     tested = blocks.tested
@@ -149,18 +220,32 @@ def run_family(diff: np.ndarray, null: NullModel, terms: list[VarianceTerm], thi
     with np.errstate(divide="ignore", invalid="ignore"):
         z = np.where(blocks.se > 0, blocks.estimate / blocks.se, 0.0)
     chi2 = float(np.sum(z[tested] ** 2))
-    return Family(blocks, block_adj, pooled, alpha, chi2)
+    radiance = block_test(diff[..., Y], ty, ref=e[..., Y], block=block, mask=unclipped)
+    return Family(blocks, block_adj, pooled, alpha, chi2, radiance,
+                  block_sum(m[..., Y], block, mask))
 
 
 def noise_ratio(diff: np.ndarray, terms: list[VarianceTerm], mask: np.ndarray,
-                block: int) -> np.ndarray:
+                block: int, own: Sequence[int] | None = None) -> np.ndarray:
     """ρ̂ per channel: the submission's within-block scatter of diff over what the null model
-    expects of it, Σ(d − d̄_block)² / Σ v·(1 − 1/P).  1 for a correct render."""
-    v = sum(t.var for t in terms)
+    expects of it, Σ(d − d̄_block)² / Σ v·(1 − 1/P), which a smooth bias barely moves; 1 for a
+    correct render.  own: the indices of the terms that are the submission's own noise;
+    then the ratio of that noise alone, all the excess scatter put down to it,
+    1 + (ρ̂ − 1)·Σ v / Σ v_own (the calibration's and the reference's noise are what they
+    are whatever the submission did)."""
     keep = mask[..., None]
     dbar = upsample(block_mean(diff, block, mask), block, diff.shape[:2])
     npix = upsample(block_count(diff.shape[:2], block, mask), block, diff.shape[:2])
     shrink = (1.0 - 1.0 / np.maximum(npix, 1))[..., None]
+
+    def total(v: np.ndarray) -> np.ndarray:
+        return np.where(keep, v * shrink, 0.0).sum(axis=(0, 1))
+
     num = np.where(keep, (diff - dbar) ** 2, 0.0).sum(axis=(0, 1))
-    den = np.where(keep, v * shrink, 0.0).sum(axis=(0, 1))
-    return np.divide(num, den, out=np.ones_like(num), where=den > 0)
+    den = total(sum(t.var for t in terms))
+    rho = np.divide(num, den, out=np.ones_like(num), where=den > 0)
+    if own is None:
+        return rho
+    den_own = total(sum(terms[i].var for i in own))
+    return 1.0 + np.divide((rho - 1.0) * den, den_own, out=np.zeros_like(num),
+                           where=den_own > 0)

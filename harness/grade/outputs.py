@@ -123,7 +123,8 @@ def write_outputs(out: Path, rows: list[dict], groups: list[dict], gt_images: di
     write_text(out / GRADES_JSON, jsonio.dumps(meta, indent=2) + "\n")
     buf = io.StringIO()
     cols = ["id", "student", "file", "scene", "config", "truth", "verdict", "p_value",
-            "relative_bias", "relative_bias_se", "cause", "reason"]
+            "relative_bias", "relative_bias_se", "cause", "reason", "radiance_bias",
+            "radiance_bias_se", "min_detectable_bias"]
     wr = csv.writer(buf, lineterminator="\n")
     wr.writerow(cols)
     for r in rows:
@@ -136,7 +137,9 @@ def write_outputs(out: Path, rows: list[dict], groups: list[dict], gt_images: di
                          _csv_cell(r["scene"]), _csv_cell(r["config"]), truth, gr["verdict"],
                          _num(gr["p_value"], ".4g"), _num(whole.get("relative_bias"), ".5f"),
                          _num(whole.get("relative_bias_se"), ".5f"), cause,
-                         _csv_cell(gr["reason"] or "")])
+                         _csv_cell(gr["reason"] or ""), _num(whole.get("radiance_bias"), ".5f"),
+                         _num(whole.get("radiance_bias_se"), ".5f"),
+                         _num(gr["min_detectable_bias"], ".5f")])
     write_text(out / GRADES_CSV, buf.getvalue())
     env = jinja2.Environment(
         loader=jinja2.FileSystemLoader(TEMPLATES),
