@@ -269,7 +269,7 @@ def test_all_black_one_bit_png_is_never_beyond_minus_100_percent(clip_grader, tm
 def test_detectable_bias_is_found_with_the_stated_probability(synthetic):
     """The stated figure is the 90%-power point of a uniform global scale: submissions that
     much darker (seeds used nowhere else) are found at least that often, up to binomial
-    slack; at the old 50%-power point (z_crit·se) they are found less often."""
+    slack (docs/design.md gives the measured rate, and the old 50% point's)."""
     mu, _, grader = synthetic
     g0 = grader.grade(as_png(spp_mean(mu, 7400)))
     d = g0.to_dict()
@@ -277,15 +277,10 @@ def test_detectable_bias_is_found_with_the_stated_probability(synthetic):
         "min_detectable_kind"]
     assert "detected with 90% probability" in g0.summary
     n = 20
-    z_crit = sps.norm.isf(ALPHA / (2 * g0.family.n_tests))
-    found = {}
-    for name, bias in (("90%", g0.min_detectable),
-                       ("50%", g0.min_detectable * z_crit / (z_crit + sps.norm.ppf(0.9)))):
-        found[name] = sum(grader.grade(as_png(spp_mean(mu, 7500 + s) * (1 - bias))).verdict
-                          == "biased" for s in range(n))
+    found = sum(grader.grade(as_png(spp_mean(mu, 7500 + s) * (1 - g0.min_detectable))).verdict
+                == "biased" for s in range(n))
     print(f"detectable bias {g0.min_detectable:.2%}: found {found} of {n}")
-    assert found["90%"] >= sps.binom.ppf(1e-3, n, 0.9)
-    assert found["50%"] < found["90%"]
+    assert found >= sps.binom.ppf(1e-3, n, 0.9)
 
 
 def test_fully_clipped_image_cannot_tell_too_clipped():

@@ -14,17 +14,27 @@ channel), the mean of g(submission) − E[g] is tested against the calibrated va
 (harness.stats.block_test); all those tests form one family, Holm-corrected at family-wise
 α (default 0.01) (harness.grade.family).
 
-Verdicts: `consistent` (no test rejects, and the pooled test could have seen a bias of
-`resolution`, default 5%), `biased` (some test rejects: the estimated bias per region, where
-the rejected blocks lie, the family p-value, and the likely cause when a known pattern fits),
-`cannot tell` (nothing rejects but the data could not have shown a bias of `resolution`: too
-noisy, or too clipped).  Exit code 0: all consistent; 1: any biased; 3: none biased but some
-cannot be told; 2: bad input.
+Verdicts: `consistent` (no test rejects, and a uniform global scale of the radiance by
+`resolution`, default 5%, would have been detected with probability ≥ POWER = 90%),
+`biased` (some test rejects: the estimated bias per region, where the rejected blocks lie,
+the family p-value, and the likely cause when a known pattern fits), `cannot tell`
+(nothing rejects but that scale would not have been detected with 90% probability: too
+noisy, or too clipped).  The detectable bias stated is that 90%-power point,
+(z_crit + z_0.9)·se of the first-order scale estimate.  Exit code 0: all consistent; 1: any
+biased; 3: none biased but some cannot be told; 2: bad input.
+
+Relative biases are Σ (g − E[g]) / Σ E[g], never below −100% for a non-negative image: on
+the blocks in which no correct render clips, the radiance bias; over all pixels, the bias of
+the clipped (censored) image, labelled as such wherever the two differ.
 
 A submission noisier than a correct render at its config (fewer samples, another estimator)
-would reject more often than α if judged with our noise: the variance is therefore inflated
-by the submission's own noise ratio ρ̂ when ρ̂ > 1, estimated from its within-block scatter
-(which a smooth bias barely moves), never deflated.  ρ̂ is reported: a large one is itself a
+would reject more often than α if judged with our noise, and near the clip it would read
+too dark, since E[min(X, clip)] falls as the noise grows.  Its own noise ratio ρ̂ is
+therefore estimated per region (the lit and the shadowed half, each channel) from its
+within-block scatter (which a smooth bias barely moves) where a correct render does not
+clip, never below 1; the null model is rebuilt at that noise (NullModel.widened), the
+estimate refined once against the rebuilt model, and what scatter is left over it inflates
+the variance.  ρ̂ is reported: a large one is itself a
 finding (e.g. hemisphere sampling where light sampling was asked).
 
     submission  decoding a PNG or EXR          calibrate  the null model from K replicates
@@ -59,7 +69,7 @@ from harness.grade.calibrate import (
     stopping_bias,
     with_luminance,
 )
-from harness.grade.family import Family, Pooled, Y, noise_ratio, run_family
+from harness.grade.family import Family, Pooled, Y, noise_ratio, run_family, unclipped_blocks
 from harness.grade.manifest import Spec
 from harness.grade.mistakes import Candidate, candidates_for, other_truth
 from harness.grade.submission import Submission
@@ -82,6 +92,8 @@ CLIPPED_SHARE = 0.5  # "too clipped" when censoring hides more than this share o
 REGION_NAMES = ("whole", "lit", "shadowed")  # the luminance regions, beside the channels
 OWN_NOISE = (0, 3)  # the null model's terms that are a submission's own noise (its scatter,
 #                     the quantization floor); the others are the calibration's and the centre's
+WIDENINGS = 2  # ρ̂ is refined once against the widened model: near the clip the submission
+#               clips where ours does not, and the first estimate falls short (3.6 for 4)
 POWER = 0.9  # the detectable bias is stated at this probability of detection
 DETECTABLE_KIND = "a uniform global scale of the whole image's radiance"
 TRUTHS = (COURSE, PHYSICAL)  # the ground truths a submission is graded against
@@ -220,21 +232,32 @@ class Grader:
             noise[self.regions[name][1]] = rho[name]
         return rho, noise
 
+    def _diff(self, values: np.ndarray, null: NullModel) -> tuple[np.ndarray, np.ndarray]:
+        """g − E[g], and the pixels it is tested on (no watermark, finite)."""
+        diff = values - null.expected
+        return diff, self.mask & np.isfinite(diff).all(axis=-1)
+
     def _test(self, values: np.ndarray, null: NullModel
               ) -> tuple[Family, dict[str, np.ndarray]]:
         """The family of tests of a submission against `null`, at the submission's noise:
         its own noise ratio ρ̂ per region (against `null`, where it does not clip), the
-        null rebuilt at that noise
-        (NullModel.widened: near the clip E[g] itself depends on it), and what scatter is
-        left over that (ρ̂ of the rebuilt model, ≈ 1) inflating every variance term."""
-        diff = values - null.expected
-        ok = self.mask & np.isfinite(diff).all(axis=-1)
-        rho, noise = self._noise(diff, null.terms, ok, OWN_NOISE,
-                                 ~(null.clip_prob > 0).any(axis=-1))
-        if (noise > 1.0).any():
-            null = null.widened(noise)
-            diff = values - null.expected
-            ok = self.mask & np.isfinite(diff).all(axis=-1)
+        null rebuilt at that noise (NullModel.widened: near the clip E[g] itself depends
+        on it), ρ̂ refined once against the rebuilt model, and what scatter is left over
+        the last (ρ̂ of all its terms, ≈ 1) inflating every variance term."""
+        base, noise = null, np.ones(values.shape)
+        rho = {name: np.ones(values.shape[-1]) for name in REGION_NAMES}
+        diff, ok = self._diff(values, null)
+        for _ in range(WIDENINGS):
+            more, extra = self._noise(diff, null.terms, ok, OWN_NOISE,
+                                      unclipped_blocks(null.clip_prob, self.block, ok))
+            if not (extra > 1.0).any():
+                break
+            noise = noise * extra
+            rho = {name: rho[name] * more[name] for name in REGION_NAMES}
+            if null.encoding != "png":
+                break      # nothing clips: E[g] is linear in X, the inflation below is enough
+            null = base.widened(noise)
+            diff, ok = self._diff(values, null)
         _, resid = self._noise(diff, null.terms, ok)
         terms = [VarianceTerm(t.var * resid, t.dof) for t in null.terms]
         fam = run_family(diff, null, terms, null.third * resid**1.5, ok, self.regions,

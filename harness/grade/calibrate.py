@@ -7,8 +7,10 @@ the scene's content, the config, K, the seeds and the renderer's source), and `n
 turns those replicates into, per pixel and channel (R, G, B and their Rec. 709-weighted sum Y):
 the null expectation of the submission's value g, the variance terms of g − E[g] (each a
 `harness.stats.VarianceTerm` for `block_test`), and the sensitivity m = dE[g]/dλ to a global
-radiance scale λ, so that Σ (g − E[g]) / Σ m over a region estimates its relative bias (clipped
-pixels carry no information about the scale and do not dilute the estimate).
+radiance scale λ, so that Σ (g − E[g]) / Σ m over a region estimates a uniform scale to first
+order (clipped pixels carry no information about the scale and do not dilute it): the unit
+the grader's power is stated in.  The biases it reports are relative to Σ E[g], one basis
+for numerator and denominator (harness.grade.family.Pooled).
 
 The value g of a pixel is radiance.  A PNG code c is exactly the radiance interval
 [THRESHOLDS[c], THRESHOLDS[c+1]) (renderer.imageio): g is its midpoint, with the
@@ -49,6 +51,15 @@ Variance of g(submission) − Ê[g], four independent terms:
    whose noise is far below one code (a smooth, nearly deterministic region) would get zero
    variance from K replicates that all fell into one code, and a submission that falls into
    the neighbouring code — the same radiance to within rounding — would reject.
+
+A submission noisier than ours (fewer samples, another estimator) clips more often, so near
+the clip its E[g] is lower, not only its variance higher: `NullModel.widened` rebuilds the
+model from the replicates with each one's deviation from their mean widened to the
+submission's noise (`widening`), and E[g], its variance and its skewness follow.  Measured
+on a ramp around the clip (tests/test_grade.py `near_clip`), correct renders at our spp are
+60/60 consistent (seeds 7400–7459), at half our spp 60/60 (seeds 4200–4259), at a quarter
+10/60 read as biased (seeds 2600–2659; 0/30 with the noise ratio given rather than
+estimated: the estimate's own error, which the variance does not carry, moves E[g]).
 """
 
 from __future__ import annotations
