@@ -56,10 +56,14 @@ A submission noisier than ours (fewer samples, another estimator) clips more oft
 the clip its E[g] is lower, not only its variance higher: `NullModel.widened` rebuilds the
 model from the replicates with each one's deviation from their mean widened to the
 submission's noise (`widening`), and E[g], its variance and its skewness follow.  Measured
-on a ramp around the clip (tests/test_grade.py `near_clip`), correct renders at our spp are
-60/60 consistent (seeds 7400–7459), at half our spp 60/60 (seeds 4200–4259), at a quarter
-10/60 read as biased (seeds 2600–2659; 0/30 with the noise ratio given rather than
-estimated: the estimate's own error, which the variance does not carry, moves E[g]).
+on a 64×48 ramp around the clip (tests/test_grade.py `near_clip`), of correct renders at our
+spp 2/60 read as biased (seeds 7400–7459; α = 1%), at half our spp 0/60 (seeds 4200–4259),
+at a quarter 13/60 (seeds 2600–2659; 0/30 with the noise ratio given rather than
+estimated: the estimate's own error, which the variance does not carry, moves E[g]).  The
+widening keeps the shape of our noise, not the submission's: at 480×360, where the test
+is seven times sharper, a correct render at half our spp of that ramp read as biased,
+±0.5% in the colour channels of the clipped image (one seed; a mean of fewer samples is
+more skewed).
 """
 
 from __future__ import annotations
