@@ -61,8 +61,11 @@ def test_staff_render_is_the_course_truth_and_not_physics(case, tmp_path, capsys
     course, physical = row["grades"]["course"]["grade"], row["grades"]["physical"]["grade"]
     assert course["verdict"] == "consistent", course["summary"]
     assert physical["verdict"] == "biased", physical["summary"]
-    # the binary's default adaptive sampling: +3% flat, and the grader says so
-    assert 0.02 < physical["regions"]["whole"]["relative_bias"] < 0.045
+    # the binary's default adaptive sampling: +3% flat in radiance (the clipped image shows
+    # less: a clipped pixel cannot be brighter), and the grader says so
+    whole = physical["regions"]["whole"]
+    assert 0.02 < whole["radiance_bias"] < 0.045, physical["summary"]
+    assert whole["relative_bias"] <= whole["radiance_bias"]
     assert physical["cause"]["name"] == "course_code"
     assert "adaptive sampling" in physical["cause"]["text"]
     assert rc == 0 and row["grade"] == course  # the exit code follows the course truth
