@@ -7,8 +7,10 @@ the scene's content, the config, K, the seeds and the renderer's source), and `n
 turns those replicates into, per pixel and channel (R, G, B and their Rec. 709-weighted sum Y):
 the null expectation of the submission's value g, the variance terms of g − E[g] (each a
 `harness.stats.VarianceTerm` for `block_test`), and the sensitivity m = dE[g]/dλ to a global
-radiance scale λ, so that Σ (g − E[g]) / Σ m over a region estimates its relative bias (clipped
-pixels carry no information about the scale and do not dilute the estimate).
+radiance scale λ, so that Σ (g − E[g]) / Σ m over a region estimates a uniform scale to first
+order (clipped pixels carry no information about the scale and do not dilute it): the unit
+the grader's power is stated in.  The biases it reports are relative to Σ E[g], one basis
+for numerator and denominator (harness.grade.family.Pooled).
 
 The value g of a pixel is radiance.  A PNG code c is exactly the radiance interval
 [THRESHOLDS[c], THRESHOLDS[c+1]) (renderer.imageio): g is its midpoint, with the
@@ -49,6 +51,19 @@ Variance of g(submission) − Ê[g], four independent terms:
    whose noise is far below one code (a smooth, nearly deterministic region) would get zero
    variance from K replicates that all fell into one code, and a submission that falls into
    the neighbouring code — the same radiance to within rounding — would reject.
+
+A submission noisier than ours (fewer samples, another estimator) clips more often, so near
+the clip its E[g] is lower, not only its variance higher: `NullModel.widened` rebuilds the
+model from the replicates with each one's deviation from their mean widened to the
+submission's noise (`widening`), and E[g], its variance and its skewness follow.  Measured
+on a 64×48 ramp around the clip (tests/test_grade.py `near_clip`), of correct renders at our
+spp 2/60 read as biased (seeds 7400–7459; α = 1%), at half our spp 0/60 (seeds 4200–4259),
+at a quarter 13/60 (seeds 2600–2659; 0/30 with the noise ratio given rather than
+estimated: the estimate's own error, which the variance does not carry, moves E[g]).  The
+widening keeps the shape of our noise, not the submission's: at 480×360, where the test
+is seven times sharper, a correct render at half our spp of that ramp read as biased,
+±0.5% in the colour channels of the clipped image (one seed; a mean of fewer samples is
+more skewed).
 """
 
 from __future__ import annotations
@@ -56,7 +71,7 @@ from __future__ import annotations
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -222,7 +237,9 @@ class NullModel:
     variance terms of g − expected (submission, calibration, centre, quantization floor);
     third, the third cumulant of a submission's g (its k-statistic over the replicates:
     path-tracing noise is right-skewed, see harness.grade); clip_prob (H,W,3), how often a
-    correct render clips there; centre (H,W,3), the reference radiance."""
+    correct render clips there; centre (H,W,3), the reference radiance, known with variance
+    centre_var and dof centre_dof; replicates and block, what it was built from (shared, not
+    copied), so that `widened` can rebuild it at a submission's noise."""
 
     encoding: str
     expected: np.ndarray
@@ -233,6 +250,10 @@ class NullModel:
     third: np.ndarray
     clip_prob: np.ndarray
     centre: np.ndarray
+    centre_var: np.ndarray
+    centre_dof: np.ndarray | float
+    replicates: np.ndarray = field(repr=False)
+    block: int = 8
 
     def recentred(self, centre: np.ndarray, centre_var: np.ndarray,
                   centre_dof: np.ndarray | float) -> NullModel:
@@ -243,7 +264,17 @@ class NullModel:
         terms = list(self.terms)
         terms[2] = _centre_term(self.slope, centre_var, centre_dof)
         return replace(self, expected=self.expected + shift, terms=terms,
-                       centre=np.asarray(centre, np.float64))
+                       centre=np.asarray(centre, np.float64), centre_var=centre_var,
+                       centre_dof=centre_dof)
+
+    def widened(self, noise: np.ndarray) -> NullModel:
+        """The same null hypothesis for a submission whose own noise variance is `noise`
+        (H,W,4, ≥ 1) times a correct render's at this config (fewer samples, another
+        estimator): rebuilt from the replicates widened to that noise (see `null_model`),
+        so that near the clip E[g], which depends on the noise level, and its variance
+        follow the submission's noise, not ours."""
+        return null_model(self.replicates, self.centre, self.centre_var, self.centre_dof,
+                          self.encoding, self.block, noise=noise)
 
 
 def with_luminance(x: np.ndarray) -> np.ndarray:
@@ -285,12 +316,29 @@ def _centre_term(slope: np.ndarray, centre_var: np.ndarray, centre_dof) -> Varia
     return VarianceTerm(var, np.repeat(dof[..., None], 4, axis=-1))
 
 
+def widening(noise: np.ndarray, k: int) -> np.ndarray:
+    """The factor a by which each replicate's deviation from the replicates' mean X̄ is
+    widened for a submission whose noise variance is `noise` times ours: a draw
+    X̄ + a·(X_k − X̄) deviates from the true mean with variance σ²/K + a²·σ²·(K − 1)/K,
+    which is noise·σ² for a² = (noise·K − 1)/(K − 1) (and a = 1 at noise 1)."""
+    return np.sqrt((np.asarray(noise, dtype=np.float64) * k - 1.0) / (k - 1.0))
+
+
 def null_model(replicates: np.ndarray, centre: np.ndarray, centre_var: np.ndarray,
-               centre_dof: np.ndarray | float, encoding: str, block: int = 8) -> NullModel:
+               centre_dof: np.ndarray | float, encoding: str, block: int = 8,
+               noise: np.ndarray | None = None) -> NullModel:
     """The null model of a submission encoded as `encoding` ("png": CS184 8-bit PNG, "exr":
     float32 radiance) whose expectation is `centre` (H,W,3) radiance, known with variance
     centre_var (of the mean) and dof centre_dof, from replicates (K,H,W,3); block: the
-    side of the pixel blocks over which the slope s is pooled."""
+    side of the pixel blocks over which the slope s is pooled.
+
+    noise (H,W,4), when given: the submission's own noise variance over ours per pixel and
+    channel (R, G, B used; Y follows from them).  Each replicate's deviation from X̄ is then
+    widened by `widening` before it is encoded, so that how often a correct render at the
+    submission's noise clips, and so E[g] = E[min(X, clip)], is modelled at that noise: a
+    render twice as noisy as ours at a mean of 0.8 clips more often and reads 5% darker.
+    A widened draw below 0 (a real render never is) keeps its value instead of code 0's,
+    so that the widening moves nothing but the clip."""
     if encoding not in ENCODINGS:
         raise ValueError(f"unknown encoding {encoding!r}; use one of {ENCODINGS}")
     reps = np.asarray(replicates)
@@ -299,12 +347,17 @@ def null_model(replicates: np.ndarray, centre: np.ndarray, centre_var: np.ndarra
         raise ValueError(f"a null model needs K >= 3 replicates, got {k}")
     centre = np.asarray(centre, dtype=np.float64)
     w = LUMINANCE_WEIGHTS
+    widen = None if noise is None else widening(noise[..., :3], k)
     chans = []            # per channel R, G, B: (x, g, unclipped, quant), (K,H,W) each
     for c in range(3):
         x = reps[..., c].astype(np.float64)
+        if widen is not None:
+            xbar = x.mean(0)
+            x = xbar + widen[..., c] * (x - xbar)
         if encoding == "png":
             codes = encode_fast(x)
-            chans.append((x, CODE_VALUE[codes], codes < 255, CODE_WIDTH2[codes].mean(0) / 12))
+            g = CODE_VALUE[codes] if widen is None else np.where(x < 0, x, CODE_VALUE[codes])
+            chans.append((x, g, codes < 255, CODE_WIDTH2[codes].mean(0) / 12))
         else:
             g = x.astype(np.float32).astype(np.float64)
             chans.append((x, g, np.ones(x.shape, bool), np.zeros(x.shape[1:])))
@@ -335,4 +388,4 @@ def null_model(replicates: np.ndarray, centre: np.ndarray, centre_var: np.ndarra
              _centre_term(s, centre_var, centre_dof),
              VarianceTerm(np.maximum(quant4 - var_sub, 0.0), np.inf)]
     return NullModel(encoding, expected, with_luminance(m_rgb), with_luminance(mean), s, terms,
-                     third, clip_prob, centre)
+                     third, clip_prob, centre, centre_var, centre_dof, reps, block)
