@@ -15,7 +15,13 @@ the rule builds is then collapsed into a 4-wide one for traversal (each record o
 largest interior children until it has four), stored as 128-byte records holding the
 four child boxes in float32 (rounded outwards, so they still contain their primitives)
 next to the child links.  Traversal tests the four boxes at once with explicit
-<4 x double> vector code and visits the hit children nearest first.
+<4 x double> vector code and visits the hit children front to back in an order fixed at
+build time for each of the ray direction's eight octants (`node_order`): the split axes
+of the three binary nodes a record replaced decide it, as a binary BVH's traversal takes
+the near child first.  On CBbunny that traced 1.12–1.15× the rays per second of sorting
+the hit children by entry distance at every record (the ranking and its scattered
+stores were a quarter of the traversal's samples); the distances still cull pending
+nodes beyond the closest hit.
 
 Primitive ids are 0..T−1 for the scene's triangles (Scene.tri_* order) and T..T+S−1 for its
 spheres.  A leaf's primitives are re-stored next to each other as *packets* of `LANES`,
@@ -82,7 +88,10 @@ class Accel(NamedTuple):
     z, hi x, y, z) of its four children's boxes, rounded outwards; an unused child has
     an empty box (lo = +inf, hi = −inf).  node_link: int32 (R,8,4), the same memory:
     [r, 6, j] is child j's record (or its leaf's first packet), [r, 7, j] is −1 for a
-    record or the leaf's packet count.  Record 0 is the root.
+    record or the leaf's packet count.  Record 0 is the root.  node_order: int64 (R,),
+    for each direction octant o (bit a set when the ray goes the negative way along axis
+    a) the record's child slots front to back, 2 bits each, slot of rank p at bit
+    8·o + 2·p.
     n_tri: T.  n_nodes, depth: nodes and levels below the root of the binary tree the
     split rule built (the 4-wide records are that tree collapsed).
     """
@@ -94,6 +103,7 @@ class Accel(NamedTuple):
     material: np.ndarray
     node_box: np.ndarray
     node_link: np.ndarray
+    node_order: np.ndarray
     n_tri: int
     n_nodes: int
     depth: int
@@ -329,17 +339,62 @@ def _set_child(box, link, rec, j, bounds, b, ref, cnt):
 
 
 @njit(cache=True)
-def _collapse(bounds, child, count, box, link):
+def _split_keys(keys, depth, lo, hi, bounds, c):
+    """A record being collapsed puts sibling binary nodes c and c + 1 in slots lo and
+    hi, where their parent was (slot lo).  Both inherit the parent's front-to-back key
+    (keys[lo, octant], depth[lo] bits so far, most significant first) and get one more
+    bit: 0 for the sibling a ray of that direction octant reaches first along the axis
+    their box centres differ most along."""
+    axis, gap, ahead = 0, -1.0, 0.0
+    for a in range(3):
+        d = (bounds[c + 1, a] + bounds[c + 1, 3 + a]) - (bounds[c, a] + bounds[c, 3 + a])
+        if abs(d) > gap:
+            axis, gap, ahead = a, abs(d), d
+    bit = 1 << (2 - depth[lo])
+    for octant in range(8):
+        # c is the farther one when c + 1 lies ahead along the axis and the ray goes
+        # the negative way, or the other way round
+        c_far = (ahead >= 0.0) == (octant >> axis & 1 == 1)
+        keys[hi, octant] = keys[lo, octant] | (0 if c_far else bit)
+        keys[lo, octant] |= bit if c_far else 0
+    depth[lo] += 1
+    depth[hi] = depth[lo]
+
+
+@njit(cache=True)
+def _octant_orders(keys, nk):
+    """The record's child slots in front-to-back order for each direction octant: slot
+    of rank p (2 bits) at bit 8·octant + 2·p; unused slots (nk…3) rank last."""
+    packed = 0
+    for octant in range(8):
+        rank = 0
+        for j in range(nk):
+            p = 0
+            for i in range(nk):
+                p += keys[i, octant] < keys[j, octant]
+            rank |= j << 2 * p
+        for j in range(nk, 4):
+            rank |= j << 2 * j
+        packed |= rank << 8 * octant
+    return packed
+
+
+@njit(cache=True)
+def _collapse(bounds, child, count, box, link, order):
     """Turn the binary tree into a 4-wide one: each record takes a node's children and
-    keeps opening its largest interior child until it has four.  Returns the number of
+    keeps opening its largest interior child until it has four.  order[r] gets record
+    r's child orders by direction octant (`_octant_orders`).  Returns the number of
     records.  Unused child slots get an empty box (lo = +inf, hi = −inf: never hit)."""
     box[:, :3] = np.inf
     box[:, 3:6] = -np.inf
     link[:, 6:] = 0
     if count[0] >= 0:  # the root is a leaf
         _set_child(box, link, 0, 0, bounds, 0, child[0], count[0])
+        order[0] = _octant_orders(np.zeros((4, 8), np.int64), 1)
         return 1
     kids = np.empty(4, np.int64)
+    keys = np.empty((4, 8), np.int64)
+    depth = np.empty(4, np.int64)
     stack = np.empty((3 * MAX_DEPTH + 4, 2), np.int64)  # (binary node, record)
     stack[0] = (0, 0)
     sp, n_rec = 1, 1
@@ -347,6 +402,9 @@ def _collapse(bounds, child, count, box, link):
         sp -= 1
         b, rec = stack[sp]
         kids[0], kids[1] = child[b], child[b] + 1
+        keys[0, :] = 0
+        depth[0] = 0
+        _split_keys(keys, depth, 0, 1, bounds, child[b])
         nk = 2
         while nk < 4:
             best, best_area = -1, -1.0
@@ -361,7 +419,9 @@ def _collapse(bounds, child, count, box, link):
                 break
             k = kids[best]
             kids[best], kids[nk] = child[k], child[k] + 1
+            _split_keys(keys, depth, best, nk, bounds, child[k])
             nk += 1
+        order[rec] = _octant_orders(keys, nk)
         for j in range(nk):
             k = kids[j]
             if count[k] >= 0:
@@ -434,7 +494,8 @@ def build_accel(scene: Scene, method: str = "sah", max_leaf_size: int = 4) -> Ac
     n_packets = _pack(order, child, count, n_tri, data, packets, index, slot)
     box = _aligned((max(bounds.shape[0] // 2, 1), 8, 4), np.float32)  # 2 cache lines each
     link = box.view(np.int32)
-    n_rec = _collapse(bounds, child, count, box, link)
+    order = np.empty(box.shape[0], np.int64)
+    n_rec = _collapse(bounds, child, count, box, link, order)
     return Accel(
         prim_data=packets[:n_packets],
         prim_index=index[:n_packets],
@@ -444,6 +505,7 @@ def build_accel(scene: Scene, method: str = "sah", max_leaf_size: int = 4) -> Ac
             np.concatenate([scene.tri_material, scene.sphere_material]), np.int32),
         node_box=box[:n_rec],
         node_link=link[:n_rec],
+        node_order=order[:n_rec],
         n_tri=n_tri,
         n_nodes=int(bounds.shape[0]),
         depth=int(depth),
@@ -534,43 +596,24 @@ def _slab4(typingctx, nb, cur, nx, ny, nz, ox, oy, oz, ix, iy, iz, tmin, tmax):
     enters through.  Per lane this computes exactly what the scalar slab test would,
     including the NaN rule: a NaN slab distance (the ray in a slab's plane, 0·inf) loses
     every comparison and so is ignored, which only makes the test conservative; the
-    entry distance is padded by _NEAR_PAD.  Returns (n_hit, stack offsets p0…p3, entry
-    distances t0…t3): the hit children's offsets 0…n_hit−1 sort them farthest first,
-    the missed ones' are n_hit and above."""
-    f64, i64 = types.float64, types.int64
-    ret = types.Tuple((i64, i64, i64, i64, i64, f64, f64, f64, f64))
-    sig = ret(nb, cur, nx, ny, nz, ox, oy, oz, ix, iy, iz, tmin, tmax)
+    entry distance is padded by _NEAR_PAD.  Returns (hit mask, entry distances
+    (t0, t1, t2, t3)): bit j is set when the ray enters child j's box."""
+    sig = types.Tuple((types.int64, types.UniTuple(types.float64, 4)))(
+        nb, cur, nx, ny, nz, ox, oy, oz, ix, iy, iz, tmin, tmax)
 
     def codegen(context, builder, sig, args):
         tn, hit = _slab_lanes(context, builder, sig, args)
-        # stack offset of each lane: a hit child's is the number of hit children farther
-        # than it (ties broken by lane), so the nearest ends on top; a missed child's is
-        # past the top (n_hit + lane), where later pushes overwrite it
-        i64, i1 = ir.IntType(64), ir.IntType(1)
-        l4, b4 = ir.VectorType(i64, 4), ir.VectorType(i1, 4)
-        rank = ir.Constant(l4, [0, 0, 0, 0])
-        for r in (1, 2, 3):
-            perm = [(j + r) % 4 for j in range(4)]
-            order = ir.Constant(ir.VectorType(ir.IntType(32), 4), perm)
-            t_r = builder.shuffle_vector(tn, tn, order)
-            hit_r = builder.shuffle_vector(hit, hit, order)
-            before = ir.Constant(b4, [int(perm[j] < j) for j in range(4)])
-            farther = builder.or_(builder.fcmp_ordered(">", t_r, tn),
-                                  builder.and_(builder.fcmp_ordered("==", t_r, tn), before))
-            rank = builder.add(rank, builder.zext(builder.and_(farther, hit_r), l4))
-        n_hit = builder.zext(builder.ctpop(builder.bitcast(hit, ir.IntType(4))), i64)
-        past = builder.add(_splat(builder, l4, n_hit), ir.Constant(l4, [0, 1, 2, 3]))
-        pos = builder.select(hit, rank, past)
-        lanes = [builder.extract_element(v, ir.Constant(ir.IntType(32), j))
-                 for v in (pos, tn) for j in range(4)]
-        return context.make_tuple(builder, sig.return_type, [n_hit, *lanes])
+        mask = builder.zext(builder.bitcast(hit, ir.IntType(4)), ir.IntType(64))
+        dists = [builder.extract_element(tn, ir.Constant(ir.IntType(32), j)) for j in range(4)]
+        return context.make_tuple(builder, sig.return_type,
+                                  [mask, context.make_tuple(builder, sig.return_type[1], dists)])
 
     return sig, codegen
 
 
 @intrinsic
 def _slab4_hits(typingctx, nb, cur, nx, ny, nz, ox, oy, oz, ix, iy, iz, tmin, tmax):
-    """`_slab4`'s test alone: bit j is set when the ray enters child j's box."""
+    """`_slab4`'s hit mask alone."""
     sig = types.int64(nb, cur, nx, ny, nz, ox, oy, oz, ix, iy, iz, tmin, tmax)
 
     def codegen(context, builder, sig, args):
@@ -689,14 +732,16 @@ def _traverse(acc, ox, oy, oz, dx, dy, dz, tmin, tmax, shadow, counters):
     """Closest (or, with shadow, any) hit in [tmin, tmax]; returns (t, prim, b1, b2).
 
     `cur` is the node being visited: a record (cnt −1) or a leaf's first packet (cnt
-    its packet count).  At a record all four child boxes are slab-tested; the hit ones are pushed
-    and sorted so the nearest is popped first, and a pending node whose entry distance
-    is beyond the closest hit so far is dropped when popped.  counters is None (that
+    its packet count).  At a record all four child boxes are slab-tested; the hit ones are
+    pushed in the record's front-to-back order for the ray's octant, so the nearest is
+    popped first, and a pending node whose entry distance is beyond the closest hit so
+    far is dropped when popped.  counters is None (that
     compiled variant has no counting code) or an int64 array to which (nodes visited,
     primitive tests) are added."""
-    nb, links = acc.node_box, acc.node_link
+    nb, links, orders = acc.node_box, acc.node_link, acc.node_order
     data, index, n_tri = acc.prim_data, acc.prim_index, acc.n_tri
     ix, iy, iz = _inverse(dx), _inverse(dy), _inverse(dz)
+    shift = 8 * ((ix < 0) | (iy < 0) << 1 | (iz < 0) << 2)
     # columns of the near planes (lo for a positive direction, hi for a negative one)
     nx = 3 if ix < 0 else 0
     ny = 4 if iy < 0 else 1
@@ -739,20 +784,20 @@ def _traverse(acc, ox, oy, oz, dx, dy, dz, tmin, tmax, shadow, counters):
                 if shadow and best_prim >= 0:
                     return best_t, best_prim, best_b1, best_b2
         else:
-            n_hit, p0, p1, p2, p3, t0, t1, t2, t3 = _slab4(
-                nb, cur, nx, ny, nz, ox, oy, oz, ix, iy, iz, tmin, best_t)
-            # hit children go to the stack sorted farthest first (nearest on top).  Written
-            # out here, not in a helper taking the arrays: passing arrays into an inlined
-            # function can leave reference-count updates in this loop.
-            offsets, dists = (p0, p1, p2, p3), (t0, t1, t2, t3)
-            for j in range(4):
-                pos = sp + offsets[j]
-                ref, cnt_j = links[cur, 6, j], links[cur, 7, j]
-                stack_ref[pos], stack_cnt[pos], stack_t[pos] = ref, cnt_j, dists[j]
-                _prefetch_child(nb, data, ref, cnt_j)
-            sp += n_hit
-            if n_hit > 0:  # the nearest hit child, on top, needs no distance check
-                sp -= 1
+            hits, dists = _slab4(nb, cur, nx, ny, nz, ox, oy, oz, ix, iy, iz, tmin, best_t)
+            if hits != 0:
+                # the children in the record's order for this octant, farthest first, so
+                # the nearest ends on top; a missed child's entry is overwritten by the
+                # next.  Written out here, not in a helper taking the arrays: passing
+                # arrays into an inlined function can leave reference-count updates here.
+                perm = orders[cur] >> shift
+                for p in range(3, -1, -1):
+                    j = perm >> 2 * p & 3
+                    ref, cnt_j = links[cur, 6, j], links[cur, 7, j]
+                    stack_ref[sp], stack_cnt[sp], stack_t[sp] = ref, cnt_j, dists[j]
+                    _prefetch_child(nb, data, ref, cnt_j)
+                    sp += hits >> j & 1
+                sp -= 1  # the nearest hit child, on top, needs no distance check
                 cur, cnt = stack_ref[sp], stack_cnt[sp]
                 continue
         # pop the nearest pending node that can still hold a hit no farther than best_t
