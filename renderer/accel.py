@@ -435,10 +435,24 @@ def _collapse(bounds, child, count, box, link, order):
 
 
 @njit(cache=True)
+def _packet_count(order, child, count, n_tri):
+    """How many packets `_pack` makes: per leaf, its triangles and its spheres each
+    rounded up to whole packets (allocated exactly: a packet is 288 bytes, and one per
+    primitive would be 4× what a 1M-triangle SAH tree needs)."""
+    n = 0
+    for node in range(child.shape[0]):
+        if count[node] >= 0:
+            tris = 0
+            for i in range(child[node], child[node] + count[node]):
+                tris += order[i] < n_tri
+            n += -(-tris // LANES) - (-(count[node] - tris) // LANES)
+    return n
+
+
+@njit(cache=True)
 def _pack(order, child, count, n_tri, rows, data, index, slot):
     """Store each leaf's primitives (order[child:child+count]) as packets in data/index,
-    triangles first, and make its link (first packet, packet count).  Returns the number
-    of packets."""
+    triangles first, and make its link (first packet, packet count)."""
     g = 0
     for node in range(child.shape[0]):
         if count[node] < 0:
@@ -457,7 +471,6 @@ def _pack(order, child, count, n_tri, rows, data, index, slot):
                 slot[p] = (g - 1) * LANES + lane
                 lane += 1
         child[node], count[node] = first, g - first
-    return g
 
 
 def _aligned(shape: tuple[int, ...], dtype) -> np.ndarray:
@@ -486,16 +499,16 @@ def build_accel(scene: Scene, method: str = "sah", max_leaf_size: int = 4) -> Ac
     cent = 0.5 * (pmin + pmax)
     order, bounds, child, count, depth = _build(pmin, pmax, cent, METHODS[method],
                                                 int(max_leaf_size))
-    n_prim = order.shape[0]
-    packets = _aligned((max(n_prim, 1), TRI_WIDTH, LANES), np.float64)
+    n_packets = _packet_count(order, child, count, n_tri)
+    packets = _aligned((max(n_packets, 1), TRI_WIDTH, LANES), np.float64)
     packets[:] = np.nan
-    index = np.full((max(n_prim, 1), LANES), -1, np.int32)
-    slot = np.empty(n_prim, np.int32)
-    n_packets = _pack(order, child, count, n_tri, data, packets, index, slot)
+    index = np.full((max(n_packets, 1), LANES), -1, np.int32)
+    slot = np.empty(order.shape[0], np.int32)
+    _pack(order, child, count, n_tri, data, packets, index, slot)
     box = _aligned((max(bounds.shape[0] // 2, 1), 8, 4), np.float32)  # 2 cache lines each
     link = box.view(np.int32)
-    order = np.empty(box.shape[0], np.int64)
-    n_rec = _collapse(bounds, child, count, box, link, order)
+    octant_order = np.empty(box.shape[0], np.int64)
+    n_rec = _collapse(bounds, child, count, box, link, octant_order)
     return Accel(
         prim_data=packets[:n_packets],
         prim_index=index[:n_packets],
@@ -505,7 +518,7 @@ def build_accel(scene: Scene, method: str = "sah", max_leaf_size: int = 4) -> Ac
             np.concatenate([scene.tri_material, scene.sphere_material]), np.int32),
         node_box=box[:n_rec],
         node_link=link[:n_rec],
-        node_order=order[:n_rec],
+        node_order=octant_order[:n_rec],
         n_tri=n_tri,
         n_nodes=int(bounds.shape[0]),
         depth=int(depth),
