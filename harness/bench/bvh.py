@@ -14,7 +14,9 @@ Brute force runs on as many random rays as `--brute-budget` primitive tests allo
 is skipped (with the reason) when that is under 1,000 rays.
 
 Also times the SAH and homework builds of a generated 1M-triangle displaced icosphere
-(`--big N` triangles, 0 to skip).
+(`--big N` triangles, 0 to skip), and prints the peak resident memory (RSS) of its SAH
+build and a trace of `--rays` random rays through it: Linux's VmHWM, restarted from the
+resident size just before the build, so it is this process's peak while doing that.
 """
 
 from __future__ import annotations
@@ -208,17 +210,51 @@ def bench_scene(name: str, scene: Scene, *, n_rays: int, brute_budget: float, re
     return res
 
 
-def bench_big_build(n_triangles: int) -> dict:
-    """SAH and homework build times for a generated displaced icosphere."""
+def _proc_status_kib(key: str) -> int | None:
+    """A "kB" line of /proc/self/status (VmRSS: resident now; VmHWM: its peak), or None
+    where there is no /proc (not Linux)."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith(key + ":"):
+                    return int(line.split()[1])
+    except OSError:
+        return None
+    return None
+
+
+def _reset_peak_rss() -> bool:
+    """Start VmHWM again from the resident size now (Linux ≥ 4.0: writing 5 to
+    clear_refs), so the peak measured next is that of what runs next."""
+    try:
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")
+    except OSError:
+        return False
+    return True
+
+
+def bench_big_build(n_triangles: int, n_rays: int) -> dict:
+    """SAH and homework build times for a generated displaced icosphere, and the peak
+    resident memory of building its SAH BVH and tracing n_rays random rays through it."""
     freq = max(1, round(math.sqrt(n_triangles / 20)))
     t0 = time.perf_counter()
     scene = displaced_icosphere(freq, seed=1)
     out = {"triangles": scene.n_triangles, "generate_s": time.perf_counter() - t0}
+    rays = random_rays(scene, n_rays, seed=1)
+    held = _proc_status_kib("VmRSS") if _reset_peak_rss() else None
     for method in ("sah", "homework"):
         t0 = time.perf_counter()
         acc = build_accel(scene, method)
         out[f"{method}_build_s"] = time.perf_counter() - t0
         out[f"{method}_depth"] = acc.depth
+        if method == "sah":
+            wall = best_time(lambda acc=acc: trace_rays(acc, *rays, 0.0, math.inf), 1)[0]
+            out["random_mrays"] = n_rays / wall / 1e6
+            peak = _proc_status_kib("VmHWM") if held is not None else None
+            if peak is not None:
+                out["held_mib"], out["peak_rss_mib"] = held / 1024, peak / 1024
+        del acc
     return out
 
 
@@ -288,7 +324,14 @@ def format_report(results: dict) -> str:
         b = results["big_build"]
         lines += ["", f"build of a {b['triangles']:,}-triangle displaced icosphere: "
                       f"SAH {b['sah_build_s']:.2f} s (depth {b['sah_depth']}), homework "
-                      f"{b['homework_build_s']:.2f} s (depth {b['homework_depth']})"]
+                      f"{b['homework_build_s']:.2f} s (depth {b['homework_depth']}); "
+                      f"random rays through the SAH tree {_f(b['random_mrays'])} M rays/s"]
+        if "peak_rss_mib" in b:
+            lines.append(f"peak RSS of the SAH build and the trace: {b['peak_rss_mib']:.0f} MiB "
+                         f"({b['held_mib']:.0f} MiB of it held before: the interpreter, the "
+                         "libraries, the mesh and its rays)")
+        else:
+            lines.append("peak RSS: not measured (needs Linux's /proc/self/clear_refs)")
     return "\n".join(lines)
 
 
@@ -320,7 +363,7 @@ def main(argv: list[str]) -> int:
                                              repeat=args.repeat, mitsuba=not args.no_mitsuba))
         print(format_report({**results, "scenes": results["scenes"][-1:]}), flush=True)
     if args.big:
-        results["big_build"] = bench_big_build(args.big)
+        results["big_build"] = bench_big_build(args.big, args.rays)
         print(format_report({**results, "scenes": []}).split("\n", 1)[1].strip(), flush=True)
     if args.json:
         write_text(args.json, jsonio.dumps(results, indent=2) + "\n")
