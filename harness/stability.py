@@ -544,7 +544,7 @@ def stress_scene() -> tuple[Scene, Camera]:
 
 
 def subnormal_sliver() -> tuple[Scene, Camera]:
-    """The sliver hypothesis found (tests/test_properties.py SUBNORMAL_SLIVER): corners
+    """The sliver hypothesis found (harness.properties.cases.SUBNORMAL_SLIVER): corners
     (0,1,0), (5e-324,1,0), (1,0,0), seen along +z from z = −√2 through odd-sized pixels so
     the centre ray is the one of the failing case.  Where Möller–Trumbore's 1/det
     overflowed it reported NaN hits (5 NaN samples in this image, dropped by the

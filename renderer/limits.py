@@ -96,6 +96,7 @@ BOUNDS: dict[str, Bound] = {
     "--repeat": Bound(int, 1, 1000),
     "--brute-budget": Bound(float, 1.0, 1e15),
     "--big": Bound(int, 0, 1 << 26),            # 0: no build-time scene
+    "--examples": Bound(int, 1, 1 << 20),       # hypothesis examples per unit of share
 }
 
 
