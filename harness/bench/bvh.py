@@ -19,7 +19,9 @@ Also times the SAH and homework builds of a generated 1M-triangle displaced icos
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import statistics
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -34,8 +36,10 @@ from renderer import collada, limits
 from renderer.accel import build_accel, trace_rays, trace_rays_counted
 from renderer.camera import Camera, place
 from renderer.cli import ArgumentParser
+from renderer.config import Config
 from renderer.errors import UserError, printable, shown
 from renderer.fsutil import write_text
+from renderer.render import render
 from renderer.scene import CameraSpec, Scene, make_lights, make_materials, make_scene
 from scenes.make_scenes import bundled_scenes, course_scenes_dir
 
@@ -206,6 +210,53 @@ def bench_scene(name: str, scene: Scene, *, n_rays: int, brute_budget: float, re
             k: sah[f"{k}_mrays_per_cpu_s"] / mit[f"{k}_preliminary_mrays_per_cpu_s"]
             for k in ("primary", "random")}
     return res
+
+
+PROBE_SHARE = 1 / 64  # of the pixels, for the brute-force render's time estimate
+
+
+def _fewer_pixels(camera: Camera, config: Config, share: float) -> tuple[Camera, Config]:
+    """The same view at about `share` of the pixels (at least 8×6): each pixel centre
+    ray is a ray of the full image's distribution, so seconds per pixel carry over."""
+    scale = math.sqrt(share)
+    w, h = max(8, round(camera.width * scale)), max(6, round(camera.height * scale))
+    return dataclasses.replace(camera, width=w, height=h), config.with_(width=w, height=h)
+
+
+def render_seconds(scene: Scene, camera: Camera, config: Config, *, repeat: int,
+                   brute_limit: float) -> dict:
+    """The homework's Part 2 figures on one scene: the SAH build's seconds, and the render
+    seconds of `config` (normal shading) with the BVH and without it (brute force: one
+    leaf holding every primitive).  Render seconds exclude the build and the kernels'
+    compilation (a warm-up render runs first); with the BVH they are the median of
+    `repeat` renders.  A brute-force render estimated (from PROBE_SHARE of the pixels) to
+    take more than `brute_limit` seconds is extrapolated from a render of the same view at
+    fewer pixels, sized to take about a quarter of the limit, and marked so."""
+    t0 = time.perf_counter()
+    acc = build_accel(scene, "sah")
+    out = {"build_s": time.perf_counter() - t0, "width": camera.width,
+           "height": camera.height, "spp": config.spp}
+
+    def seconds(accel, cam: Camera, cfg: Config) -> float:
+        return render(scene, cfg, accel=accel, camera=cam, shading="normals").stats["seconds"]
+
+    seconds(acc, camera, config)  # warm-up: loads the compiled kernel
+    runs = [seconds(acc, camera, config) for _ in range(repeat)]
+    out.update(bvh_s=statistics.median(runs), bvh_runs=runs)
+    brute = build_accel(scene, "none")
+    pixels = camera.width * camera.height
+    probe_cam, probe_cfg = _fewer_pixels(camera, config, PROBE_SHARE)
+    guess = seconds(brute, probe_cam, probe_cfg) * pixels / (probe_cam.width * probe_cam.height)
+    if guess <= brute_limit:
+        out.update(brute_s=seconds(brute, camera, config), brute_measured=None)
+    else:
+        cam, cfg = _fewer_pixels(camera, config, 0.25 * brute_limit / guess)
+        measured = seconds(brute, cam, cfg)
+        out.update(brute_s=measured * pixels / (cam.width * cam.height),
+                   brute_measured={"width": cam.width, "height": cam.height,
+                                   "seconds": measured})
+    out["speedup"] = out["brute_s"] / out["bvh_s"]
+    return out
 
 
 def bench_big_build(n_triangles: int) -> dict:

@@ -36,6 +36,8 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
                     help="leave out Part 2's BVH benchmark")
     ap.add_argument("--no-stability", dest="stability", action="store_false",
                     help="leave out harness.stability's stiff and extreme cases")
+    ap.add_argument("--no-properties", dest="properties", action="store_false",
+                    help="leave out the hypothesis intersection properties")
     ap.add_argument("--configs", nargs="+", metavar="NAME",
                     help="only these planned configs (e.g. direct_light depth_5)")
     add_executor_arguments(ap)
@@ -51,7 +53,7 @@ def main(argv: list[str]) -> int:
     fsutil.inputs_outside(out, {"the scene": paths, "the cache": args.cache}, "--out")
     with from_args(args) as executor:
         report = generate(paths, preset, out, cache=args.cache, bench=args.bench,
-                          stability=args.stability,
+                          stability=args.stability, properties=args.properties,
                           configs=args.configs, executor=executor,
                           command=" ".join(["python -m harness.report",
                                             *map(portable, argv)]))
@@ -63,7 +65,10 @@ def main(argv: list[str]) -> int:
           + f" in {duration(s['seconds'])} "
           + ("(every render from the caches)" if cached else
              f"(estimated {duration(s['estimate_seconds'])})"))
-    return 0
+    if s["properties_failed"]:
+        print(f"harness.report: {s['properties_failed']} property tests fail (see the "
+              "report's \"Property tests\" section)")
+    return 1 if s["properties_failed"] else 0
 
 
 if __name__ == "__main__":

@@ -1,6 +1,8 @@
-"""Part 2's BVH table in the report: harness.bench.bvh run on the report's largest scenes.
+"""Part 2's BVH tables in the report: the homework's render seconds with and without the
+BVH on the course's large meshes (`render_table`), and harness.bench.bvh's build and
+M rays/s on the report's largest scenes (`run_bench`).
 
-Its figures are kept in the output cache with everything else, so a warm run shows the
+Their figures are kept in the output cache with everything else, so a warm run shows the
 figures measured with the same code; any code change measures again.
 """
 
@@ -16,7 +18,10 @@ from harness.pipeline import SceneRun
 from harness.plan import Preset
 from harness.report.outputs import OutputCache
 from harness.report.text import number
+from renderer import collada
 from renderer.accel import build_accel
+from renderer.config import Config
+from scenes.make_scenes import SCENES_DIR, course_scenes_dir
 
 BENCH_COLUMNS = ("scene", "primitives", "method", "build ms", "nodes", "depth",
                  "primary M rays/s", "random M rays/s", "tests / ray", "× brute force",
@@ -43,16 +48,16 @@ def bench_rows(results: list[dict]) -> list[list[str]]:
             speed = (m["random_mrays"] / none["random_mrays"]) if none else None
             ratio = m["random_mrays"] / mit["random_preliminary_mrays"] if mit else None
             rows.append([res["scene"], prims, m["method"], number(m["build_s"] * 1e3, ".1f"),
-                         f"{m['nodes']:,}", str(m["depth"]), number(m["primary_mrays"], ".2f"),
-                         number(m["random_mrays"], ".2f"), number(m["tests_per_ray"], ".1f"),
+                         f"{m['nodes']:,}", str(m["depth"]), number(m["primary_mrays"]),
+                         number(m["random_mrays"]), number(m["tests_per_ray"], ".1f"),
                          number(speed, ".1f") + ("×" if speed else ""),
-                         number(ratio, ".2f") + ("×" if ratio else "")])
+                         number(ratio) + ("×" if ratio else "")])
         for method, why in res["skipped"].items():
             rows.append([res["scene"], prims, method, f"skipped: {why}"])
         if mit:
             rows.append([res["scene"], prims, "Mitsuba",
-                         "", "", "", number(mit["primary_preliminary_mrays"], ".2f"),
-                         number(mit["random_preliminary_mrays"], ".2f"), "", "", "1×"])
+                         "", "", "", number(mit["primary_preliminary_mrays"]),
+                         number(mit["random_preliminary_mrays"]), "", "", "1×"])
     return rows
 
 
@@ -74,8 +79,13 @@ def bench_key(runs: list[SceneRun], preset: Preset, outputs: OutputCache) -> str
 
 
 def run_bench(runs: list[SceneRun], preset: Preset, outputs: OutputCache) -> dict:
-    """Part 2's BVH table (harness.bench.bvh) on this report's scenes, through the output
-    cache."""
+    """Part 2's tables: the M rays/s bench on this report's scenes and, under "renders",
+    the homework's render seconds (`render_table`), each through the output cache."""
+    return {**ray_bench(runs, preset, outputs), "renders": render_table(preset, outputs)}
+
+
+def ray_bench(runs: list[SceneRun], preset: Preset, outputs: OutputCache) -> dict:
+    """harness.bench.bvh's build and M rays/s table on this report's largest scenes."""
     params = bench_params(preset)
     runs = bench_scenes(runs)
     key = bench_key(runs, preset, outputs)
@@ -95,5 +105,76 @@ def run_bench(runs: list[SceneRun], preset: Preset, outputs: OutputCache) -> dic
                    f"({results[0]['mitsuba']['variant'] if results else ''}, Embree). "
                    f"Scenes: the {BENCH_SCENES} largest with at least {BENCH_MIN_PRIMS:,} "
                    "primitives and the smallest."}
+    outputs.store(key, out, [], Path("."))
+    return {**out, "cache": "miss"}
+
+
+# -- the homework's table: render seconds with and without the BVH --------------------------
+
+# the course's large meshes (below course_scenes_dir) and the bundled CBlucy-sized blob
+RENDER_SCENES = ("meshedit/cow", "meshedit/maxplanck", "sky/CBbunny")
+RENDER_BLOB = SCENES_DIR / "generated" / "cornell_blob.dae"
+RENDER_SIZE = (480, 360)  # the homework's -r 480 360
+RENDER_COLUMNS = ("scene", "triangles", "BVH build s", "render s with BVH",
+                  "render s without BVH", "speed-up")
+
+
+def render_params(preset: Preset) -> dict:
+    """Renders with the BVH timed (median); the brute-force seconds above which a render
+    is extrapolated from fewer pixels (the homework's minute at --full)."""
+    if preset.name == "full":
+        return {"repeat": 5, "brute_limit": 60.0}
+    return {"repeat": 3, "brute_limit": 8.0 if preset.name == "quick" else 2.0}
+
+
+def render_scenes() -> list[tuple[str, Path]]:
+    """(name, path) of the table's scenes that are here."""
+    root = course_scenes_dir()
+    found = [(Path(rel).name, root / f"{rel}.dae") for rel in RENDER_SCENES]
+    return [(n, p) for n, p in found if p.is_file()] + [(RENDER_BLOB.stem, RENDER_BLOB)]
+
+
+def render_rows(results: list[dict]) -> list[list[str]]:
+    rows = []
+    for res in results:
+        measured = res["brute_measured"]
+        brute = number(res["brute_s"], ".3g")
+        if measured:
+            brute = (f"≈ {brute} (extrapolated from {measured['width']}×"
+                     f"{measured['height']}: {number(measured['seconds'], '.3g')} s)")
+        rows.append([res["scene"], f"{res['triangles']:,}", number(res["build_s"], ".3g"),
+                     number(res["bvh_s"], ".3g"), brute, number(res["speedup"], ".3g") + "×"])
+    return rows
+
+
+def render_table(preset: Preset, outputs: OutputCache) -> dict:
+    """The homework's Part 2 table (harness.bench.bvh.render_seconds) at RENDER_SIZE, one
+    sample per pixel, normal shading, through the output cache."""
+    params = render_params(preset)
+    loaded = [(name, collada.load(path)) for name, path in render_scenes()]
+    key = outputs.key({"item": "bvh-renders", **params, "size": RENDER_SIZE,
+                       "scenes": [[n, identity.scene_digest(s)] for n, s in loaded]},
+                      code="harness.bench.bvh")
+    cached = outputs.load(key, Path("."))
+    if cached is not None:
+        return {**cached, "cache": "hit"}
+    config = Config(spp=1, width=RENDER_SIZE[0], height=RENDER_SIZE[1])
+    results = []
+    for name, scene in tqdm(loaded, desc="BVH render table", leave=False):
+        camera = SceneRun(name, Path(name), scene, view=RENDER_SIZE).camera(config)
+        results.append({"scene": name, "triangles": scene.n_triangles,
+                        **bvh.render_seconds(scene, camera, config, **params)})
+    missing = len(RENDER_SCENES) + 1 - len(results)
+    out = {"columns": list(RENDER_COLUMNS), "rows": render_rows(results), "scenes": results,
+           "params": params,
+           "note": f"Normal shading at {RENDER_SIZE[0]}×{RENDER_SIZE[1]}, one ray per pixel "
+                   "centre, on all threads. Render seconds exclude the scene's load, the BVH "
+                   "build (its own column) and the kernels' compilation (a warm-up render "
+                   f"runs first); with the BVH, the median of {params['repeat']} renders. "
+                   "Without it every ray tests every triangle; a brute-force render "
+                   f"estimated to take more than {params['brute_limit']:g} s is rendered at "
+                   "fewer pixels of the same view and scaled by the pixel count (≈)."
+                   + (f" {missing} of the course's scenes ({', '.join(RENDER_SCENES)}) are "
+                      "not here ($CS184_SCENES)." if missing else "")}
     outputs.store(key, out, [], Path("."))
     return {**out, "cache": "miss"}

@@ -30,6 +30,7 @@ from harness.pipeline import SceneRun
 from harness.plan import Preset, mitsuba_meaning, reference_config
 from harness.report.bench import bench_key, bench_scenes
 from harness.report.items import Context, SceneWork
+from harness.report.properties import properties_key
 from harness.report.stability import stability_key
 from renderer.config import Config
 from renderer.imageio import write_png
@@ -43,6 +44,7 @@ MITSUBA_RR_KEEP = 0.6  # …and keeps about this share of paths per bounce in a 
 # typical seconds on 2 cores (measured once, not per run), indexed by "is the preset full":
 BENCH_SCENE_SECONDS = (15.0, 60.0)  # one scene of the BVH bench (compiling included)
 STABILITY_SECONDS = (45.0, 300.0)  # harness.stability's cases, quick and full sizes
+PROPERTIES_SECONDS = (15.0, 120.0)  # harness.properties at the quick and full budgets
 CAL_DEPTH = 2
 CAL_SPP = (8, 64)  # near the presets' own counts: per-sample costs fall as batches grow
 
@@ -218,10 +220,11 @@ def _post_seconds(preset: Preset) -> float:
 
 
 def estimate(works: list[SceneWork], ctx: Context, *, bench: bool = True,
-             stability: bool = True) -> dict:
+             stability: bool = True, properties: bool = True) -> dict:
     """Seconds the run will take: renders not in a cache, priced by the model of
     this module, the post-processing of every comparison to make, and the
-    bench and stability cases unless cached (a typical figure each, not measured)."""
+    bench, the stability cases and the property tests unless cached (a typical figure
+    each, not measured)."""
     ours_s = mits_s = 0.0
     n_ours = n_refs = 0
     mitsuba_cost = None
@@ -252,6 +255,8 @@ def estimate(works: list[SceneWork], ctx: Context, *, bench: bool = True,
         extra += BENCH_SCENE_SECONDS[full] * len(bench_runs)
     if stability and not ctx.outputs.has(stability_key(ctx.preset, ctx.outputs)):
         extra += STABILITY_SECONDS[full]
+    if properties and not ctx.outputs.has(properties_key(ctx.preset, ctx.outputs)):
+        extra += PROPERTIES_SECONDS[full]
     model = ours_s + mits_s + post + extra
     return {"seconds": model * MARGIN, "ours_seconds": ours_s, "mitsuba_seconds": mits_s,
             "post_seconds": post, "bench_stability_seconds": extra,

@@ -50,6 +50,7 @@ from harness.report.items import (
     slugify,
 )
 from harness.report.outputs import OutputCache
+from harness.report.properties import property_section
 from harness.report.stability import stability_summary
 from harness.report.text import duration
 from renderer import fsutil
@@ -191,10 +192,12 @@ def select_configs(work: SceneWork, names: list[str] | None) -> SceneWork:
 
 def generate(paths: list[Path], preset: Preset, out: Path, *, cache: Path = caches.ROOT,
              command: str = "", bench: bool = True, configs: list[str] | None = None,
-             executor: Executor | None = None, stability: bool = True) -> dict:
+             executor: Executor | None = None, stability: bool = True,
+             properties: bool = True) -> dict:
     """Render, compare and write the whole report to `out`; returns report.json's dict.
     configs: only these planned configs; executor: where the renders run (the caches are
-    filled through it first when it is parallel, see harness.executor)."""
+    filled through it first when it is parallel, see harness.executor); bench, stability,
+    properties: run those sections."""
     t_start = time.perf_counter()
     phases: dict[str, float] = {}  # seconds of each stage, for report.json
     last = t_start
@@ -223,7 +226,7 @@ def generate(paths: list[Path], preset: Preset, out: Path, *, cache: Path = cach
         taken: set[str] = set()
         works = [select_configs(scene_work(ctx, r, slugify(r.name, taken)), configs)
                  for r in runs]
-        guess = estimate(works, ctx, bench=bench, stability=stability)
+        guess = estimate(works, ctx, bench=bench, stability=stability, properties=properties)
         lap("estimate")
         # the printed figure is for the whole run: what has passed, plus the model
         guess["elapsed_before"] = time.perf_counter() - t_start
@@ -259,12 +262,15 @@ def generate(paths: list[Path], preset: Preset, out: Path, *, cache: Path = cach
         lap("bench")
         report["stability"] = stability_summary(scenes, preset, ctx.outputs, stability)
         lap("stability")
+        report["properties"] = property_section(preset, ctx.outputs) if properties else None
+        lap("properties")
         report["environment"] = envinfo.environment()
         report["summary"] = {
             "scenes": len(scenes), "configs": len(records),
             "passed": sum(r["verdict"] == "consistent" for r in records),
             "failed": sum(r["verdict"] == "biased" for r in records),
             "errors": sum(r["verdict"] == "error" for r in records),
+            "properties_failed": report["properties"]["failed"] if properties else 0,
             "estimate_seconds": guess["seconds"], "estimate": guess,
             "seconds": time.perf_counter() - t_start,
             "ours_cache": {"hits": ctx.ours.hits, "misses": ctx.ours.misses},
