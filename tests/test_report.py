@@ -92,6 +92,16 @@ def test_report_generates_and_its_json_validates(reports):
     assert names["cornell_spheres"]["parts"]["roulette"] is not None
     assert names["cornell_spheres"]["convergence"]["slopes"]["ours"] is not None
     assert data["bench"]["rows"] and data["stability"]["tables"]
+    renders = data["bench"]["renders"]
+    assert renders["rows"] and all(r["speedup"] > 1 for r in renders["scenes"])
+    props = data["properties"]
+    assert props["failed"] == 0 and props["held"] >= 5 and props["open_findings"] >= 1
+    assert all(p["counterexample"] for p in props["properties"]
+               if p["outcome"] == "open finding")
+    figure = names["cornell_spheres"]["spp_figure"]
+    assert [row["spp"] for row in figure["rows"]] == [1, 2, 4, 8, 16, 64, 1024]
+    conv = names["cornell_spheres"]["convergence"]
+    assert conv["repeat"] >= 1 and conv["one_off"]["mitsuba"]["scene_load_s"] > 0
     assert not data["stability"]["notes"], data["stability"]["notes"]
     # every file the page names exists and lies inside the report folder
     html = (folder / "index.html").read_text()
@@ -136,11 +146,19 @@ window.addEventListener("load", function () {
                    .map(function (i) { return i.getAttribute("src"); });
   var pre = document.createElement("pre");
   pre.id = "__check";
+  var ids = [].slice.call(document.querySelectorAll("main > section"))
+                .map(function (x) { return x.id; });
   pre.textContent = JSON.stringify({images: imgs.length, broken: broken,
-    errors: window.__errors, sheets: document.styleSheets.length});
+    errors: window.__errors, sheets: document.styleSheets.length, sections: ids,
+    part2_tables: document.querySelectorAll("#part2 table.bench").length,
+    property_rows: document.querySelectorAll("#properties table.props tbody tr").length});
   document.body.appendChild(pre);
 });
 </script>"""
+
+
+SECTIONS = ["overview", "scenes", "part1", "part2", "part3", "part4", "part5", "course",
+            "convergence", "stability", "properties", "details", "environment"]
 
 
 def _chromium() -> str | None:
@@ -167,6 +185,8 @@ def test_report_loads_in_chromium_without_broken_images(reports, tmp_path):
     assert found, proc.stderr[-2000:]
     result = json.loads(html_lib.unescape(found.group(1)))
     assert result["images"] > 40 and result["broken"] == [], result
+    assert result["sections"] == SECTIONS, result["sections"]
+    assert result["part2_tables"] == 2 and result["property_rows"] >= 5, result
     assert result["errors"] == [] and result["sheets"] == 1, result
     console = [ln for ln in proc.stderr.splitlines() if "CONSOLE" in ln]
     assert console == [], console
@@ -190,6 +210,34 @@ def test_input_names_are_escaped_and_never_become_paths(reports):
     assert re.fullmatch(r"[A-Za-z0-9_-]+", slug) and ".." not in slug
     taken: set[str] = set()
     assert slugify("a b", taken) != slugify("a/b", taken)  # collisions get a suffix
+
+
+def test_a_failing_property_is_a_red_row_and_exit_status_1(reports, monkeypatch, capsys):
+    """The page shows a failing property as a red row with its counterexample, and the
+    report's command exits 1 (what it prints says why)."""
+    data = _load(reports["cold"])
+    prop = data["properties"]["properties"][0]
+    prop.update(outcome="fails", counterexample="TriangleCase(v=((0.5, 1e-300, 2.0),))",
+                message="missed a hit")
+    data["properties"]["failed"] = 1
+    html = render_html(data)
+    assert 'class="biased-row"' in html and "TriangleCase(v=((0.5, 1e-300, 2.0),))" in html
+    data["summary"]["properties_failed"] = 1
+    monkeypatch.setattr("harness.report.__main__.generate", lambda *a, **k: data)
+    out = reports["base"] / "exit"
+    assert report_main(["--scenes", str(SCENES[0]), "--out", str(out)]) == 1
+    assert "1 property tests fail" in capsys.readouterr().out
+
+
+def test_bvh_rates_show_three_significant_figures():
+    """A brute-force rate of 0.00123 M rays/s is printed as such, not as 0.00."""
+    from harness.report.bench import bench_rows
+
+    method = {"build_s": 0.0, "nodes": 1, "depth": 0, "primary_mrays": 0.00123,
+              "random_mrays": 0.000456, "tests_per_ray": 5e4}
+    rows = bench_rows([{"scene": "s", "triangles": 5, "spheres": 0, "skipped": {},
+                        "methods": [{**method, "method": "none"}]}])
+    assert rows[0][6:8] == ["0.00123", "0.000456"]
 
 
 def test_an_interrupted_run_leaves_the_previous_report(reports, monkeypatch):

@@ -12,7 +12,9 @@ reference.
 
 from __future__ import annotations
 
+import statistics
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -20,14 +22,16 @@ import numpy as np
 from harness import jsonio
 from harness.mitsuba import import_mitsuba
 from harness.mitsuba.export import load_scene
+from harness.plan import reference_scene
 from renderer import collada
 from renderer.accel import build_accel
-from renderer.camera import place
+from renderer.camera import Camera, place
 from renderer.cli import ArgumentParser, run_cli
 from renderer.config import Config
 from renderer.errors import UserError, printable
 from renderer.fsutil import write_text
 from renderer.render import render
+from renderer.scene import Scene
 from scenes.make_scenes import course_scenes_dir
 
 STAFF_SECONDS = 42.0  # the CS184 staff binary, same scene and flags, 2 threads, measured
@@ -70,6 +74,40 @@ def bench_mitsuba(scene, config: Config) -> dict:
         mean = float(image[..., :3].mean())
     out["mean"] = mean
     return out
+
+
+def series_seconds(scene: Scene, camera: Camera, config: Config, spps: Sequence[int],
+                   repeat: int) -> dict:
+    """Render seconds of `config` at each spp of `spps`, ours and Mitsuba's `path` on the
+    same scene and camera, measured alike: per spp a first render (numba loading its
+    kernels, Dr.Jit tracing and compiling one kernel per spp) and then `repeat` more,
+    whose median is the point's time.  The one-off costs are kept apart: our BVH build,
+    Mitsuba's scene load, and each first render's excess over the median."""
+    mi = import_mitsuba()
+    t0 = time.perf_counter()
+    accel = build_accel(scene)
+    ours: dict = {"bvh_build_s": time.perf_counter() - t0}
+    t0 = time.perf_counter()
+    mi_scene = load_scene(reference_scene(scene, config), camera, max_depth=config.max_depth,
+                          semantics=config.semantics)
+    mits: dict = {"load_s": time.perf_counter() - t0}
+
+    def ours_once(n: int) -> float:
+        return render(scene, config.with_(spp=n), accel=accel, camera=camera).stats["seconds"]
+
+    def mitsuba_once(n: int) -> float:
+        start = time.perf_counter()
+        np.asarray(mi.render(mi_scene, spp=n, seed=config.seed))  # forces the evaluation
+        return time.perf_counter() - start
+
+    for side, once in ((ours, ours_once), (mits, mitsuba_once)):
+        firsts, medians = [], []
+        for n in spps:
+            firsts.append(once(n))
+            medians.append(statistics.median(once(n) for _ in range(repeat)))
+        side.update(seconds=medians, first_excess_s=[f - m for f, m in zip(firsts, medians,
+                                                                              strict=True)])
+    return {"spp": list(spps), "repeat": repeat, "ours": ours, "mitsuba": mits}
 
 
 def report(config: Config, scene_path: Path, ours: dict, mits: dict | None) -> str:

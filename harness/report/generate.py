@@ -44,6 +44,7 @@ from harness.report.items import (
     Item,
     SceneWork,
     describe,
+    figure_scene,
     part_views,
     report_tasks,
     scene_work,
@@ -174,6 +175,7 @@ def run_scene(work: SceneWork, ctx: Context, display: str, position: int = 1) ->
         "normals": extras.get("normals"),
         "convergence": extras.get("convergence"),
         "course": extras.get("course"),
+        "spp_figure": extras.get("spp_figure"),
         "parts": part_views(ctx, work.slug, records),
     }
 
@@ -224,8 +226,9 @@ def generate(paths: list[Path], preset: Preset, out: Path, *, cache: Path = cach
         ctx = Context(tmp, preset, caches.reference_dir(cache),
                       RenderCache(caches.ours_dir(cache)), output_cache(cache), alpha)
         taken: set[str] = set()
-        works = [select_configs(scene_work(ctx, r, slugify(r.name, taken)), configs)
-                 for r in runs]
+        figure = figure_scene(runs, preset)
+        works = [select_configs(scene_work(ctx, r, slugify(r.name, taken), r is figure),
+                                configs) for r in runs]
         guess = estimate(works, ctx, bench=bench, stability=stability, properties=properties)
         lap("estimate")
         # the printed figure is for the whole run: what has passed, plus the model

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from harness import identity
+from harness.bench.render import series_seconds
 from harness.compare import RELMSE_EPS, error_map_png, luminance, mean_and_variance
 from harness.executor import Planner, Task
 from harness.mitsuba.export import LIGHT_SEMANTICS, MATERIAL_SEMANTICS, build_export
@@ -52,7 +53,7 @@ from renderer.semantics import COURSE
 
 NORMALS_SPP = 16
 CONVERGENCE_HIGH_FACTOR = 4  # the convergence reference has this many times ref_spp
-SEEDS = {"ours": 10, "mitsuba": 40, "high": 70}  # seed bases of the convergence series
+SEEDS = {"ours": 10, "mitsuba": 40, "high": 70, "figure": 100}  # seed bases of the series
 
 
 @dataclass
@@ -240,41 +241,109 @@ def spp_series(spp: int) -> list[int]:
     return [1 << k for k in range(1, int(math.log2(max(2, spp))) + 1)]
 
 
+TIMING_REPEATS = {"full": 2}  # timed renders per point after the first; 5 elsewhere
+
+
 def convergence_item(ctx: Context, work_run: SceneRun, slug: str, planned: Planned) -> Item:
     """relMSE of ours and of Mitsuba at 2, 4, 8, … spp against an independent Mitsuba
-    reference with CONVERGENCE_HIGH_FACTOR × ref_spp; every point has its own seed."""
+    reference with CONVERGENCE_HIGH_FACTOR × ref_spp; every point has its own seed.  The
+    time of a point is not that render's (a cached render's time is whatever the machine
+    was doing then, and a first render compiles): it is the median of repeated renders
+    after a first one (harness.bench.render.series_seconds), with the one-off costs
+    apart."""
     base = planned.config
     series = spp_series(ctx.preset.spp)
     ours = [base.with_(spp=n, seed=SEEDS["ours"] + k) for k, n in enumerate(series)]
     mits = [(base.with_(seed=SEEDS["mitsuba"] + k), n) for k, n in enumerate(series)]
     high = (base.with_(seed=SEEDS["high"]), ctx.preset.ref_spp * CONVERGENCE_HIGH_FACTOR)
+    repeat = TIMING_REPEATS.get(ctx.preset.name, 5)
 
     def run() -> dict:
         ref = render_reference(work_run, high[0], high[1], cache_dir=ctx.ref_cache)
+        timing = series_seconds(work_run.scene, work_run.camera(base), base, series, repeat)
         rows = {"ours": [], "mitsuba": []}
-        for cfg in ours:
+        for cfg, s in zip(ours, timing["ours"]["seconds"], strict=True):
             r = render_ours(work_run, cfg, ctx.ours)
-            rows["ours"].append((cfg.spp, relmse_against(r, ref), r.stats["seconds"]))
-        for cfg, n in mits:
+            rows["ours"].append((cfg.spp, relmse_against(r, ref), s))
+        for (cfg, n), s in zip(mits, timing["mitsuba"]["seconds"], strict=True):
             r = render_reference(work_run, cfg, n, cache_dir=ctx.ref_cache)
-            rows["mitsuba"].append((n, relmse_against(r, ref), r.stats["seconds"]))
+            rows["mitsuba"].append((n, relmse_against(r, ref), s))
         drawn = [plots.Series(label, [p[0] for p in pts], [p[1] for p in pts],
                               [p[2] for p in pts], plots.COLORS[key])
                  for key, label, pts in (("ours", "ours", rows["ours"]),
                                          ("mitsuba", "Mitsuba", rows["mitsuba"]))]
         path = ctx.output(ctx.folder / "plots" / f"{slug}-convergence.svg")
         slopes = plots.convergence(path, drawn, ylabel="relMSE (reference noise removed)")
+        one_off = {"ours": {"bvh_build_s": timing["ours"]["bvh_build_s"],
+                            "first_render_excess_s": max(timing["ours"]["first_excess_s"])},
+                   "mitsuba": {"scene_load_s": timing["mitsuba"]["load_s"],
+                               "first_render_excess_s":
+                                   max(timing["mitsuba"]["first_excess_s"])}}
         return {"name": "convergence", "config": planned.name, "title": planned.title,
-                "reference_spp": high[1], "plot": _rel(ctx, path),
+                "reference_spp": high[1], "plot": _rel(ctx, path), "repeat": repeat,
+                "one_off": one_off,
+                "monotone": {k: bool(np.all(np.diff(timing[k]["seconds"]) > 0))
+                             for k in ("ours", "mitsuba")},
                 "slopes": {"ours": _finite(slopes["ours"]),
                            "mitsuba": _finite(slopes["Mitsuba"])},
                 "series": {k: [{"spp": n, "relmse": _finite(e), "seconds": s}
                                for n, e, s in v] for k, v in rows.items()}}
 
     key = ctx.outputs.key({"item": "convergence", "slug": slug, "series": series,
-                           "high_spp": high[1], **ctx.digests(work_run, base)})
+                           "high_spp": high[1], "repeat": repeat,
+                           **ctx.digests(work_run, base)})
     return Item("convergence", _guarded(run, {"name": "convergence"}), key,
                 [(c, "radiance") for c in ours], [*mits, high])
+
+
+# Part 4's "sample-per-pixel rates" figure: these counts, with 4 light rays, at depth 5
+FIGURE_SPP = (1, 2, 4, 8, 16, 64, 1024)
+FIGURE_LIGHT_SAMPLES = 4
+FIGURE_DEPTH = 5
+# the homework's scene for it and our copy of it, before any other
+FIGURE_SCENES = ("CBspheres_lambertian", "cornell_spheres")
+
+
+def figure_scene(runs: list[SceneRun], preset: Preset) -> SceneRun | None:
+    """The one scene the spp figure is rendered on (it costs 1,119 spp of both
+    renderers): a FIGURE_SCENES one when there, else the first that plans depth 5 and
+    light samples (an area light)."""
+    fits = [r for r in runs if {depth_name(FIGURE_DEPTH), light_samples_name(4)}
+            <= set(r.plan(preset).names())]
+    named = [r for name in FIGURE_SCENES for r in fits if r.name == name]
+    return (named or fits or [None])[0]
+
+
+def spp_figure_item(ctx: Context, work_run: SceneRun, slug: str) -> Item:
+    """The homework's spp sweep: ours and Mitsuba at each of FIGURE_SPP, every image with
+    the seconds its render took (a single render: the 1-spp ones are dominated by
+    start-up, the 1024-spp ones by rendering)."""
+    base = ctx.preset.base().with_(light_samples=FIGURE_LIGHT_SAMPLES, max_depth=FIGURE_DEPTH)
+    ours = [base.with_(spp=n, seed=SEEDS["figure"] + k) for k, n in enumerate(FIGURE_SPP)]
+
+    def run() -> dict:
+        folder = ctx.folder / "img" / slug
+        rows = []
+        for cfg in ours:
+            mine = render_ours(work_run, cfg, ctx.ours)
+            ref = render_reference(work_run, cfg, cfg.spp, cache_dir=ctx.ref_cache)
+            images = {k: ctx.output(folder / f"spp-{cfg.spp}-{k}.png") for k in ("ours",
+                                                                                  "mitsuba")}
+            write_png(images["ours"], mine.mean, watermark=False)
+            write_png(images["mitsuba"], ref.mean, watermark=False)
+            rows.append({"spp": cfg.spp, "args": str(cfg),
+                         "ours": {"image": _rel(ctx, images["ours"]),
+                                  "seconds": mine.stats["seconds"]},
+                         "mitsuba": {"image": _rel(ctx, images["mitsuba"]),
+                                     "seconds": ref.stats["seconds"]}})
+        return {"name": "spp_figure", "args": str(base.with_(spp=FIGURE_SPP[-1])),
+                "rows": rows}
+
+    key = ctx.outputs.key({"item": "spp_figure", "slug": slug,
+                           "configs": [c.key() for c in ours],
+                           **ctx.digests(work_run, base)})
+    return Item("spp_figure", _guarded(run, {"name": "spp_figure"}), key,
+                [(c, "radiance") for c in ours], [(c, c.spp) for c in ours])
 
 
 # The configs "The course binary against physics" shows, one per homework part it changes.
@@ -340,7 +409,8 @@ def _largest_block(y_course: np.ndarray, y_physical: np.ndarray, block: int) -> 
     return _finite(float(c[lit][i] / p[lit][i] - 1.0))
 
 
-def scene_work(ctx: Context, run: SceneRun, slug: str) -> SceneWork:
+def scene_work(ctx: Context, run: SceneRun, slug: str, figure: bool = False) -> SceneWork:
+    """figure: this scene carries the homework's spp figure (see figure_scene)."""
     plan = run.plan(ctx.preset)
     items = [config_item(ctx, run, slug, p) for p in plan.configs]
     items.append(normals_item(ctx, run, slug))
@@ -348,6 +418,8 @@ def scene_work(ctx: Context, run: SceneRun, slug: str) -> SceneWork:
     if conv is not None:
         items.append(convergence_item(ctx, run, slug, conv))
     items.append(course_item(ctx, run, slug, plan))
+    if figure:
+        items.append(spp_figure_item(ctx, run, slug))
     return SceneWork(run, slug, plan, items)
 
 

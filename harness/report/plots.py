@@ -55,12 +55,18 @@ def _figure(width: float, height: float, ncols: int = 1) -> tuple[Figure, list]:
     return fig, axes
 
 
-def _plain_log(axis) -> None:
-    """Log-axis tick labels as plain text ("0.005", "1e-05"): matplotlib's default
-    mathtext labels cost seconds per figure in the SVG backend."""
-    axis.set_major_formatter(matplotlib.ticker.LogFormatter(labelOnlyBase=False))
-    axis.set_minor_formatter(matplotlib.ticker.LogFormatter(labelOnlyBase=False,
-                                                            minor_thresholds=(1, 0.4)))
+def _spaced_log_ticks(axis, values: Sequence[float]) -> None:
+    """Plain labels that never overprint on a log axis: at 1, 2, 5 × 10^k where the values
+    span under two decades (every integer multiple under half a decade), else at the
+    decades only; minor ticks unlabelled.  (LogFormatter with labelOnlyBase=False labels
+    every minor tick, which run together on a short axis.)"""
+    v = _positive(values)
+    v = v[np.isfinite(v)]
+    span = math.log10(v.max() / v.min()) if v.size else 0.0
+    subs = (1.0,) if span >= 2 else (1.0, 2.0, 5.0) if span >= 0.5 else tuple(range(1, 10))
+    axis.set_major_locator(matplotlib.ticker.LogLocator(base=10, subs=subs))
+    axis.set_major_formatter(matplotlib.ticker.FuncFormatter(lambda x, _: f"{x:g}"))
+    axis.set_minor_formatter(matplotlib.ticker.NullFormatter())
 
 
 def _save(fig: Figure, path: str | os.PathLike) -> None:
@@ -101,8 +107,7 @@ def convergence(path: str | os.PathLike, series: Sequence[Series], *,
     for ax, xlabel in ((ax_spp, "samples per pixel"), (ax_time, "render seconds")):
         ax.set_xscale("log")
         ax.set_yscale("log")
-        _plain_log(ax.xaxis)
-        _plain_log(ax.yaxis)
+        _spaced_log_ticks(ax.yaxis, [e for s in series for e in s.error])
         ax.set_xlabel(xlabel)
         ax.set_ylabel(ylabel)
         ax.grid(True, which="both", alpha=0.3)
@@ -111,8 +116,9 @@ def convergence(path: str | os.PathLike, series: Sequence[Series], *,
         ax_spp.set_xscale("log", base=2)
         ax_spp.set_xticks(list(first.spp), [str(int(n)) for n in first.spp])
         ax_spp.xaxis.set_minor_locator(matplotlib.ticker.NullLocator())
+    _spaced_log_ticks(ax_time.xaxis, [t for s in series for t in s.seconds])
     ax_spp.set_title("error against samples")
-    ax_time.set_title("error against time")
+    ax_time.set_title("error against time (median render seconds)")
     _save(fig, path)
     return slopes
 
