@@ -355,6 +355,48 @@ def soups(draw):
 
 
 
+# ---------------------------------------------------------------- shared edges
+
+@dataclass(frozen=True)
+class EdgeCase:
+    """Two triangles (p, q, a) and (q, p, b), wound alike, sharing the edge pq as
+    neighbours in a closed mesh do, and a ray aimed at a point of pq."""
+
+    p: tuple[float, float, float]
+    q: tuple[float, float, float]
+    a: tuple[float, float, float]
+    b: tuple[float, float, float]
+    ray: Ray
+
+    @property
+    def triangles(self) -> tuple[tuple, tuple]:
+        return (self.p, self.q, self.a), (self.q, self.p, self.b)
+
+
+EDGE_AT = st.floats(0.05, 0.95)  # where on pq the ray aims: away from the corners
+FOLD = st.floats(-1.0, 1.0)  # b's height over a's plane, in units of |pq|
+
+
+@st.composite
+def edge_cases(draw):
+    """A shared edge 1e-2…1e3 long up to 1e3 from the origin, b mirrored from a through
+    the edge's midpoint and lifted off the plane (a fold of up to 45°), and a ray aimed at
+    the edge from 0.1…100 edge lengths away within 80° of a's normal (either side)."""
+    scale = 10.0 ** draw(LOG_SCALE[True])
+    center = tuple(draw(COORD[True]) for _ in range(3))
+    p, q, a = (tuple(c + scale * x for c, x in zip(center, draw(unit), strict=True))
+               for _ in range(3))
+    n = unit_vector(cross(sub(q, p), sub(a, p)))
+    lift = draw(FOLD) * norm(sub(q, p))
+    b = tuple(x + y - z + lift * m for x, y, z, m in zip(p, q, a, n, strict=True))
+    s = draw(EDGE_AT)
+    aim = tuple(x + s * (y - x) for x, y in zip(p, q, strict=True))
+    d = _facing_direction(draw, (p, q, a))
+    dist = norm(sub(q, p)) * 10.0 ** draw(LOG_DIST[True])
+    o = tuple(x - dist * y for x, y in zip(aim, d, strict=True))
+    return EdgeCase(p, q, a, b, Ray(o, d, 0.0, math.inf))
+
+
 # ------------------------------------------------------------------ recorded cases
 
 # Failures hypothesis found, kept so every run replays them:
@@ -399,6 +441,14 @@ def packet_cases():
     return st.builds(PacketCase, st.lists(triangle_cases(), min_size=1, max_size=4).map(tuple),
                      st.integers(0, 3))
 
+
+# a ray through the edge two neighbours share that Möller–Trumbore lets through: both
+# reject it by rounding (hypothesis.find's shrunk case)
+_E = 31.622776601683793
+MT_EDGE_LEAK = EdgeCase((0.0, 0.0, _E), (0.0, _E, 0.0), (_E, 0.0, 0.0), (-_E, _E, _E),
+                        Ray((-8.141588388291039, -22.339728703764777, 37.67932852886649),
+                            (0.18205145081041715, 0.8530849103984868, -0.48898200877765247),
+                            0.0, math.inf))
 
 # every recorded triangle in one packet: the NaN and −0 lanes side by side
 MIXED_PACKET = PacketCase((SUBNORMAL_SLIVER, *ZERO_NUMERATOR_CASES), 1)

@@ -27,7 +27,16 @@ import numpy as np
 from numba import njit
 
 from harness.mitsuba import import_mitsuba
-from harness.properties.cases import PacketCase, Ray, Soup, SphereCase, TriangleCase, norm, sub
+from harness.properties.cases import (
+    EdgeCase,
+    PacketCase,
+    Ray,
+    Soup,
+    SphereCase,
+    TriangleCase,
+    norm,
+    sub,
+)
 from harness.properties.exact import (
     barycentric_gap,
     exact_sphere,
@@ -40,6 +49,7 @@ from harness.properties.exact import (
 from renderer.accel import _tri4, any_hit, build_accel, closest_hit
 from renderer.intersect import ray_sphere, ray_triangle, sphere_rows, triangle_rows
 from renderer.scene import CameraSpec, empty_materials, make_lights, make_scene
+from renderer.watertight import ray_triangle_watertight, vertex_rows
 
 EPS64 = 2.0 ** -53
 EPS32 = 2.0 ** -24
@@ -328,6 +338,36 @@ def check_bvh(closest, soup: Soup, *, exact: bool = False) -> None:
                 f"hits prim {int(p[i])} at t={float(t[i])!r} (any_hit {bool(hit[i])}), brute "
                 f"force prim {int(want_p[i])} at t={float(want_t[i])!r}; {soup!r}")
 
+
+
+# ---------------------------------------------------------------- watertightness
+
+def check_watertight(kernel, case: EdgeCase) -> None:
+    """Where the ray crosses the two triangles' closed union exactly (not folded over the
+    edge as seen along the ray: both face it the same way), at least one of them reports
+    a hit: no ray leaks between neighbours.  kernel: (rows of one triangle's corners,
+    ray) → hit, as `triangle_hit`."""
+    ray = case.ray
+    exact = [exact_triangle(tri, ray) for tri in case.triangles]
+    if any(ex.parallel for ex in exact) or (exact[0].det > 0) != (exact[1].det > 0):
+        return
+    if not any(min(ex.edge_dist) >= 0 and ex.t > 0 for ex in exact):
+        return
+    hits = [kernel(tri, ray) for tri in case.triangles]
+    assert any(hits), (f"the ray leaks between the two triangles: neither reports a hit; "
+                       f"exact t {[ex.t for ex in exact]!r}, edge distances "
+                       f"{[ex.edge_dist for ex in exact]!r}; {case!r}")
+
+
+def moller_trumbore_hit(tri, ray: Ray) -> bool:
+    """renderer.intersect.ray_triangle, the renderer's own test, on one triangle."""
+    return _call_triangle(ray_triangle, tri, ray)[0]
+
+
+def watertight_hit(tri, ray: Ray) -> bool:
+    """renderer.watertight's Woop–Benthin–Wald test in float64 on one triangle."""
+    rows = vertex_rows(np.asarray(tri, np.float64)[None])
+    return bool(ray_triangle_watertight(rows, 0, *ray.o, *ray.d, ray.tmin, ray.tmax, 1.0)[0])
 
 
 # -------------------------------------------------------------- the leaf packet

@@ -18,10 +18,12 @@ from hypothesis import strategies as st
 
 from harness.properties.cases import (
     MIXED_PACKET,
+    MT_EDGE_LEAK,
     SEGMENT_BOX_SOUP,
     SUBNORMAL_SLIVER,
     TIE_AT_BOX_CORNER_SOUP,
     ZERO_NUMERATOR_CASES,
+    edge_cases,
     packet_cases,
     soups,
     sphere_cases,
@@ -36,10 +38,17 @@ from harness.properties.checks import (
     check_sphere_mitsuba,
     check_triangle,
     check_triangle_mitsuba,
+    check_watertight,
+    moller_trumbore_hit,
+    watertight_hit,
 )
 from renderer.intersect import ray_sphere, ray_triangle
 
 EXACT = "the same geometry in exact rational arithmetic (harness.properties.exact)"
+UNION = "whether the ray crosses the two triangles' closed union, in exact arithmetic"
+WATERTIGHT = ("a ray aimed at the edge two triangles share (wound alike, not folded over "
+              "it as the ray sees them) that crosses their union is reported by at least "
+              "one of them: nothing leaks between neighbours")
 MITSUBA = "Mitsuba 3's ray_intersect on the same primitive (float32, Embree in LLVM variants)"
 
 
@@ -104,6 +113,17 @@ PROPERTIES = (
              "decide (its tangency and t bands)", MITSUBA,
              partial(sphere_cases, mitsuba=True), partial(check_sphere_mitsuba, ray_sphere),
              share=1),
+    Property("watertight_shared_edges", "watertightness of the watertight test",
+             WATERTIGHT + " (renderer.watertight, Woop–Benthin–Wald in float64)", UNION,
+             edge_cases, partial(check_watertight, watertight_hit), share=2),
+    Property("moller_trumbore_shared_edges", "watertightness of Möller–Trumbore",
+             WATERTIGHT + " (renderer.intersect.ray_triangle, the renderer's test)", UNION,
+             edge_cases, partial(check_watertight, moller_trumbore_hit), share=2,
+             examples=(MT_EDGE_LEAK,),
+             finding="by design: the renderer keeps Möller–Trumbore, the homework's "
+                     "algorithm, which decides each triangle alone, so rounding can reject "
+                     "a ray at a shared edge on both sides (the Stability section measures "
+                     "how often on closed meshes)"),
     Property("bvh_brute_force", "BVH against brute force",
              "for both split rules (SAH, the homework's), the BVH's closest hit is brute "
              "force's primitive and t, or one as near within brute force's own rounding "
