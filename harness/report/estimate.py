@@ -9,7 +9,8 @@ preset's resolution) give F, c₀ and c₁ and the continuation share; three Mit
 the first scene that needs any (8 and 64 spp at depth 1, 64 spp at depth 3) give Mitsuba's.
 Renders already in a cache cost nothing; the per-config work after rendering (comparison,
 maps, PNGs) is timed once on synthetic images and added, and so are typical figures for
-the BVH bench and the stability cases when they are not cached.
+the BVH bench, the stability cases and the property tests when they are not cached.  The
+renders made only to be timed (the convergence plot's) are priced by the model too.
 
 It is a model, not a promise: the report prints it with a margin and records it beside
 the measured time in report.json, so its accuracy is visible.
@@ -43,6 +44,7 @@ MITSUBA_RR_DEPTH = 5  # Mitsuba's path integrator starts its own roulette here
 MITSUBA_RR_KEEP = 0.6  # …and keeps about this share of paths per bounce in a Cornell box
 # typical seconds on 2 cores (measured once, not per run), indexed by "is the preset full":
 BENCH_SCENE_SECONDS = (15.0, 60.0)  # one scene of the BVH bench (compiling included)
+RENDER_TABLE_SECONDS = (15.0, 240.0)  # Part 2's render seconds with and without the BVH
 STABILITY_SECONDS = (45.0, 300.0)  # harness.stability's cases, quick and full sizes
 PROPERTIES_SECONDS = (15.0, 120.0)  # harness.properties at the quick and full budgets
 CAL_DEPTH = 2
@@ -234,16 +236,21 @@ def estimate(works: list[SceneWork], ctx: Context, *, bench: bool = True,
                         if not ctx.ours.has(ctx.ours.key(work.run.scene, c, sh,
                                                           work.run.camera(c)))]
         refs_missing = _reference_missing(work, ctx)
-        if not ours_missing and not refs_missing:
+        timed = [(c, runs) for item in work.items if not ctx.outputs.has(item.key)
+                 for c, runs in item.timed]
+        if not ours_missing and not refs_missing and not timed:
             continue
         if n_ours + n_refs == 0:
             warm_up(work.run)
         cost, shape = measure_ours(work.run, ctx.preset)
         ours_s += sum(ours_seconds(c, cost, shape, normals=sh == "normals")
                       for c, sh in ours_missing)
-        if refs_missing and mitsuba_cost is None:
+        if (refs_missing or timed) and mitsuba_cost is None:
             mitsuba_cost = measure_mitsuba(work.run, ctx.preset, shape)
         mits_s += sum(mitsuba_seconds(rc, mitsuba_cost, shape) for rc in refs_missing)
+        ours_s += sum(runs * ours_seconds(c, cost, shape) for c, runs in timed)
+        mits_s += sum(runs * mitsuba_seconds(reference_config(c, c.spp), mitsuba_cost, shape)
+                      for c, runs in timed)
         n_ours += len(ours_missing)
         n_refs += len(refs_missing)
     todo = sum(i.compares for w in works for i in w.items if not ctx.outputs.has(i.key))
@@ -252,7 +259,7 @@ def estimate(works: list[SceneWork], ctx: Context, *, bench: bool = True,
     extra = 0.0
     bench_runs = bench_scenes([w.run for w in works])
     if bench and not ctx.outputs.has(bench_key(bench_runs, ctx.preset, ctx.outputs)):
-        extra += BENCH_SCENE_SECONDS[full] * len(bench_runs)
+        extra += BENCH_SCENE_SECONDS[full] * len(bench_runs) + RENDER_TABLE_SECONDS[full]
     if stability and not ctx.outputs.has(stability_key(ctx.preset, ctx.outputs)):
         extra += STABILITY_SECONDS[full]
     if properties and not ctx.outputs.has(properties_key(ctx.preset, ctx.outputs)):

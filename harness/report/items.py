@@ -85,7 +85,8 @@ class Context:
 class Item:
     """One unit of progress.  ours: (config, shading) renders of ours; refs: (config, spp)
     arguments of render_reference; compares: comparisons it makes (post-processing cost);
-    key: the output cache's key of its record and files."""
+    timed: (config, runs) rendered `runs` times by both renderers only to be timed, never
+    cached; key: the output cache's key of its record and files."""
 
     name: str
     run: Callable[[], dict]
@@ -93,6 +94,7 @@ class Item:
     ours: list[tuple[Config, str]] = field(default_factory=list)
     refs: list[tuple[Config, int]] = field(default_factory=list)
     compares: int = 0
+    timed: list[tuple[Config, int]] = field(default_factory=list)
 
 
 @dataclass
@@ -293,7 +295,8 @@ def convergence_item(ctx: Context, work_run: SceneRun, slug: str, planned: Plann
                            "high_spp": high[1], "repeat": repeat,
                            **ctx.digests(work_run, base)})
     return Item("convergence", _guarded(run, {"name": "convergence"}), key,
-                [(c, "radiance") for c in ours], [*mits, high])
+                [(c, "radiance") for c in ours], [*mits, high],
+                timed=[(base.with_(spp=n), repeat + 1) for n in series])
 
 
 # Part 4's "sample-per-pixel rates" figure: these counts, with 4 light rays, at depth 5
