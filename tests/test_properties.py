@@ -223,3 +223,22 @@ def test_planted_first_hit_bvh_is_caught():
     assert len(soup.origins) == 1, f"not shrunk to one ray: {soup!r}"
     check_bvh(bvh_closest, soup)
 
+
+
+def test_runner_command_writes_the_outcomes(tmp_path, capsys):
+    """`python -m harness.properties --out FILE`: the JSON has each property's record;
+    an open finding exits 0; an unknown property is one line and exit 2."""
+    import json
+
+    from harness.properties.__main__ import main
+    from renderer.cli import run_cli
+
+    out = tmp_path / "properties.json"
+    assert run_cli(main, ["--only", "packet_is_scalar", "bvh_bit_identical",
+                          "--examples", "2", "--out", str(out)]) == 0
+    data = json.loads(out.read_text())
+    assert [p["outcome"] for p in data["properties"]] == ["holds", "open finding"]
+    assert data["properties"][1]["counterexample"].startswith("Soup(")
+    capsys.readouterr()
+    assert run_cli(main, ["--only", "nope"]) == 2
+    assert len(capsys.readouterr().err.strip().splitlines()) == 1

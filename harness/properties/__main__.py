@@ -13,7 +13,7 @@ from harness.properties.runner import BUDGETS, DEFAULT_SEED, run_properties, sel
 from renderer import limits
 from renderer.cli import ArgumentParser, run_cli
 from renderer.errors import printable
-from renderer.fsutil import write_text
+from renderer.fsutil import distinct_outputs, write_text
 
 
 def _line(rec: dict) -> str:
@@ -37,6 +37,8 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--out", help="write the outcomes here as JSON")
     args = ap.parse_args(argv)
     props = select(args.only)
+    if args.out:
+        distinct_outputs({"--out": args.out}, {})  # a FIFO or a folder fails now, not later
     budget = args.examples or BUDGETS[args.preset]
     result = run_properties(budget, args.seed, props,
                             progress=lambda rec: print(_line(rec), flush=True))
