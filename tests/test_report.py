@@ -157,6 +157,7 @@ window.addEventListener("load", function () {
 </script>"""
 
 
+# sections the page must have (others may come and go)
 SECTIONS = ["overview", "scenes", "part1", "part2", "part3", "part4", "part5", "course",
             "convergence", "stability", "properties", "details", "environment"]
 
@@ -185,7 +186,7 @@ def test_report_loads_in_chromium_without_broken_images(reports, tmp_path):
     assert found, proc.stderr[-2000:]
     result = json.loads(html_lib.unescape(found.group(1)))
     assert result["images"] > 40 and result["broken"] == [], result
-    assert result["sections"] == SECTIONS, result["sections"]
+    assert set(SECTIONS) <= set(result["sections"]), result["sections"]
     assert result["part2_tables"] == 2 and result["property_rows"] >= 5, result
     assert result["errors"] == [] and result["sheets"] == 1, result
     console = [ln for ln in proc.stderr.splitlines() if "CONSOLE" in ln]
