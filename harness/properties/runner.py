@@ -24,8 +24,8 @@ from hypothesis import HealthCheck, example, given, settings
 from harness.properties.registry import PROPERTIES, Property
 from renderer.errors import UserError
 
-# examples per unit of share: the quick report's properties take about half a minute
-BUDGETS = {"ci": 10, "tiny": 10, "quick": 25, "full": 250}
+# examples per unit of share (the ci test profile runs 100): quick takes about 15 s
+BUDGETS = {"ci": 10, "tiny": 10, "quick": 100, "full": 1000}
 DEFAULT_SEED = 0
 SLOW_OK = [HealthCheck.too_slow, HealthCheck.data_too_large, HealthCheck.filter_too_much]
 

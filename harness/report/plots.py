@@ -104,7 +104,7 @@ def convergence(path: str | os.PathLike, series: Sequence[Series], *,
         y0 = _positive(first.error)
         k = int(np.flatnonzero(np.isfinite(y0))[0])
         ax_spp.plot(x, y0[k] * x[k] / x, ":", color="#888888", label="slope −1")
-    for ax, xlabel in ((ax_spp, "samples per pixel"), (ax_time, "render seconds")):
+    for ax, xlabel in ((ax_spp, "samples per pixel"), (ax_time, "median render seconds")):
         ax.set_xscale("log")
         ax.set_yscale("log")
         _spaced_log_ticks(ax.yaxis, [e for s in series for e in s.error])
@@ -118,7 +118,7 @@ def convergence(path: str | os.PathLike, series: Sequence[Series], *,
         ax_spp.xaxis.set_minor_locator(matplotlib.ticker.NullLocator())
     _spaced_log_ticks(ax_time.xaxis, [t for s in series for t in s.seconds])
     ax_spp.set_title("error against samples")
-    ax_time.set_title("error against time (median render seconds)")
+    ax_time.set_title("error against time")
     _save(fig, path)
     return slopes
 
