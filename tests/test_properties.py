@@ -9,8 +9,9 @@ harness.properties.runner and shows each outcome with its counterexample.
 The planted-bug tests here are the companions: each hands a property's check a broken
 copy of a kernel (a sign error in Möller–Trumbore, the textbook sphere quadratic, a BVH
 that stops at the first hit) through `hypothesis.find`, which returns the shrunk, minimal
-failing case, and requires the real kernel to pass on it.  A runner check shows a failing
-property reaches the record as "fails" with its counterexample.
+failing case, and requires the real kernel to pass on it.  The watertightness check's
+companion is a finding: it rejects Möller–Trumbore, which leaks at shared edges.  A runner
+check shows a failing property reaches the record as "fails" with its counterexample.
 """
 
 from __future__ import annotations
@@ -51,7 +52,7 @@ def _param(prop):
 @pytest.mark.filterwarnings("ignore::DeprecationWarning")  # Mitsuba's mesh parameters
 @pytest.mark.parametrize("prop", [_param(p) for p in PROPERTIES])
 def test_property(prop):
-    hypothesis_test(prop, settings(max_examples=max(1, examples(prop.share))))()
+    hypothesis_test(prop, settings(max_examples=examples(prop.share)))()
 
 
 def test_a_failing_property_is_a_red_row_with_its_counterexample():
