@@ -69,6 +69,7 @@ def _mains():
     from harness.bench import __main__ as bench
     from harness.compare import __main__ as compare_cli
     from harness.grade import __main__ as grade
+    from harness.properties import __main__ as properties
     from harness.report import __main__ as report
     from renderer import __main__ as renderer_main
     from renderer import collada
@@ -77,7 +78,7 @@ def _mains():
     return {"renderer": renderer_main.main, "renderer.collada": collada.main,
             "harness.compare": compare_cli.main, "harness.grade": grade.main,
             "harness.report": report.main, "harness.bench": bench.main,
-            "scenes.make_scenes": make_scenes.main}
+            "harness.properties": properties.main, "scenes.make_scenes": make_scenes.main}
 
 
 def _cli_id(cli: str, argv: list[str]) -> str:
@@ -113,6 +114,11 @@ CLI_CASES = [
     ("harness.report", ["--scenes", "MISSING.dae"], "no such scene file or folder"),
     ("harness.report", ["--scenes", "EMPTY_DIR"], "folder holds no .dae scene files"),
     ("harness.report", ["--bogus"], "unrecognized arguments: --bogus"),
+    ("harness.properties", ["--only", "nope"], "--only: no property nope; choose from"),
+    ("harness.properties", ["--examples", "0"], "argument --examples: must be an integer "
+     "from 1"),
+    ("harness.properties", ["--out", "EMPTY_DIR"], "is a folder; an output must be a "
+     "regular file"),
     ("harness.bench", [], "no benchmark given"),
     ("harness.bench", ["nope"], "unknown benchmark 'nope'"),
     ("harness.bench", ["all", "x"], "`all` takes no arguments"),
