@@ -243,3 +243,11 @@ def test_runner_command_writes_the_outcomes(tmp_path, capsys):
     capsys.readouterr()
     assert run_cli(main, ["--only", "nope"]) == 2
     assert len(capsys.readouterr().err.strip().splitlines()) == 1
+
+
+def test_every_preset_has_a_budget():
+    """The report runs the properties under every preset, --full included."""
+    from harness.plan import PRESETS
+    from harness.properties.runner import BUDGETS
+
+    assert set(BUDGETS) == set(PRESETS) and BUDGETS["full"] > BUDGETS["quick"]
