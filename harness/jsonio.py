@@ -21,7 +21,7 @@ import numpy as np
 VOLATILE_KEYS = frozenset({
     "generated", "command", "environment", "bench", "estimate", "estimate_seconds",
     "seconds", "load_seconds", "mrays_per_s", "time_ratio", "efficiency_ratio",
-    "cache", "output_cache", "ours_cache", "phases", "elapsed_before"})
+    "cache", "output_cache", "ours_cache", "phases", "elapsed_before", "one_off", "monotone"})
 
 
 def plain(value):

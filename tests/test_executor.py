@@ -54,10 +54,10 @@ def _report(tmp: Path, executor=None) -> tuple[dict, dict[str, bytes]]:
     from harness.report.generate import generate
 
     out = tmp / "report"
-    # The stability section runs in the client whatever the executor and its tables hold
-    # timings, so it is left out of this comparison.
+    # The stability and property sections run in the client whatever the executor (and
+    # the stability tables hold timings), so they are left out of this comparison.
     generate([SCENE], PRESETS["tiny"], out, cache=tmp / "cache", bench=False, configs=CONFIGS,
-             executor=executor, stability=False)
+             executor=executor, stability=False, properties=False)
     pngs = {p.relative_to(out).as_posix(): p.read_bytes() for p in out.rglob("*.png")}
     return json.loads((out / "report.json").read_text()), pngs
 
