@@ -15,11 +15,13 @@ may draw other cases: the seed makes a run repeatable, not frozen across version
 
 from __future__ import annotations
 
+import tempfile
 import time
 from collections.abc import Callable
 
 import hypothesis
 from hypothesis import HealthCheck, example, given, settings
+from hypothesis.configuration import set_hypothesis_home_dir
 
 from harness.properties.registry import PROPERTIES, Property
 from renderer.errors import UserError
@@ -116,10 +118,17 @@ def run_properties(budget: float, seed: int = DEFAULT_SEED,
     """Every property's record and the counts: failed (a property that should hold and
     does not, or crashed), open findings, held."""
     records = []
-    for prop in properties:
-        records.append(run_property(prop, budget, seed))
-        if progress:
-            progress(records[-1])
+    with tempfile.TemporaryDirectory(prefix="cs184-hypothesis-") as home:
+        # hypothesis keeps files of its own (a cache of the constants it mixes into its
+        # draws) below the working directory; a run writes only its outputs
+        set_hypothesis_home_dir(home)
+        try:
+            for prop in properties:
+                records.append(run_property(prop, budget, seed))
+                if progress:
+                    progress(records[-1])
+        finally:
+            set_hypothesis_home_dir(None)
     outcomes = [r["outcome"] for r in records]
     return {"budget": budget, "seed": seed, "hypothesis": hypothesis.__version__,
             "properties": records,
