@@ -47,12 +47,14 @@ from harness.report.items import (
     Item,
     SceneWork,
     describe,
+    figure_scene,
     part_views,
     report_tasks,
     scene_work,
     slugify,
 )
 from harness.report.outputs import OutputCache
+from harness.report.properties import property_section
 from harness.report.stability import stability_summary
 from harness.report.text import duration
 from renderer import fsutil
@@ -176,6 +178,7 @@ def run_scene(work: SceneWork, ctx: Context, display: str, position: int = 1) ->
         "normals": extras.get("normals"),
         "convergence": extras.get("convergence"),
         "course": extras.get("course"),
+        "spp_figure": extras.get("spp_figure"),
         "parts": part_views(ctx, work.slug, records),
     }
 
@@ -194,10 +197,12 @@ def select_configs(work: SceneWork, names: list[str] | None) -> SceneWork:
 
 def generate(paths: list[Path], preset: Preset, out: Path, *, cache: Path = caches.ROOT,
              command: str = "", bench: bool = True, configs: list[str] | None = None,
-             executor: Executor | None = None, stability: bool = True) -> dict:
+             executor: Executor | None = None, stability: bool = True,
+             properties: bool = True) -> dict:
     """Render, compare and write the whole report to `out`; returns report.json's dict.
     configs: only these planned configs; executor: where the renders run (the caches are
-    filled through it first when it is parallel, see harness.executor)."""
+    filled through it first when it is parallel, see harness.executor); bench, stability,
+    properties: run those sections."""
     t_start = time.perf_counter()
     phases: dict[str, float] = {}  # seconds of each stage, for report.json
     last = t_start
@@ -224,9 +229,10 @@ def generate(paths: list[Path], preset: Preset, out: Path, *, cache: Path = cach
         ctx = Context(tmp, preset, caches.reference_dir(cache),
                       RenderCache(caches.ours_dir(cache)), output_cache(cache), alpha)
         taken: set[str] = set()
-        works = [select_configs(scene_work(ctx, r, slugify(r.name, taken)), configs)
-                 for r in runs]
-        guess = estimate(works, ctx, bench=bench, stability=stability)
+        figure = figure_scene(runs, preset)
+        works = [select_configs(scene_work(ctx, r, slugify(r.name, taken), r is figure),
+                                configs) for r in runs]
+        guess = estimate(works, ctx, bench=bench, stability=stability, properties=properties)
         lap("estimate")
         # the printed figure is for the whole run: what has passed, plus the model
         guess["elapsed_before"] = time.perf_counter() - t_start
@@ -263,6 +269,8 @@ def generate(paths: list[Path], preset: Preset, out: Path, *, cache: Path = cach
         report["stability"] = stability_summary(scenes, preset, ctx.outputs, stability)
         lap("stability")
         report["calibration"] = calibration_section(tmp)
+        report["properties"] = property_section(preset, ctx.outputs) if properties else None
+        lap("properties")
         report["environment"] = envinfo.environment()
         report["summary"] = {
             "scenes": len(scenes), "configs": len(records),
@@ -270,6 +278,7 @@ def generate(paths: list[Path], preset: Preset, out: Path, *, cache: Path = cach
             "failed": sum(r["verdict"] == "biased" for r in records),
             "undecided": sum(r["verdict"] == "cannot tell" for r in records),
             "errors": sum(r["verdict"] == "error" for r in records),
+            "properties_failed": report["properties"]["failed"] if properties else 0,
             "estimate_seconds": guess["seconds"], "estimate": guess,
             "seconds": time.perf_counter() - t_start,
             "ours_cache": {"hits": ctx.ours.hits, "misses": ctx.ours.misses},
