@@ -8,7 +8,8 @@ does from its command line, and write the PNG with the binary's encoding.
 
 Flags: those of the binary (-s -l -m -t -r -f -H -a -o, see renderer.config) plus --seed,
 --rr P (Russian-roulette termination probability), --exr PATH, --shading
-radiance|normals.  Without -f and --exr the PNG goes to ./SCENE.png.  One summary line at
+radiance|normals, --mistake NAME (a known homework mistake, renderer.mistakes; `--mistake
+help` lists them).  Without -f and --exr the PNG goes to ./SCENE.png.  One summary line at
 the end: time, rays, M rays/s.
 """
 
@@ -18,7 +19,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from renderer import fsutil
+from renderer import fsutil, mistakes
 from renderer.cli import run_cli
 from renderer.config import add_flags, from_namespace
 from renderer.errors import UserError, printable
@@ -60,6 +61,10 @@ def outputs(args: argparse.Namespace, adaptive: bool) -> dict[str, str]:
 
 
 def main(argv: list[str]) -> int:
+    if "--mistake=help" in argv or any(a == "--mistake" and b == "help"
+                                       for a, b in zip(argv, argv[1:], strict=False)):
+        print(mistakes.describe())  # before parsing: the listing needs no scene
+        return 0
     args = parser().parse_args(argv)
     config = from_namespace(args)
     from renderer import collada, imageio

@@ -7,7 +7,8 @@ them back, so a config round-trips through the command line a student would type
 Flags (binary defaults in brackets): -s samples per pixel [1], -l samples per area light
 [1], -m max ray depth [1], -t threads [1 in the binary; here all cores], -r W H [480 360
 here], -H hemisphere sampling for direct light, -a BATCH TOL adaptive sampling, -o 0|1
-accumulate bounces [1], and ours: --semantics physical|course (renderer.semantics).
+accumulate bounces [1], and ours: --semantics physical|course (renderer.semantics),
+--mistake NAME a known homework mistake switched on (renderer.mistakes).
 
 Defaults follow the semantics.  The binary always runs adaptive sampling (batch 32,
 tolerance 0.05, even without -a), and under `course` a command line means what the binary
@@ -25,6 +26,7 @@ from dataclasses import asdict, dataclass, replace
 from renderer import limits
 from renderer.cli import ArgumentParser
 from renderer.errors import UserError, shown
+from renderer.mistakes import CATALOGUE
 from renderer.semantics import COURSE, COURSE_ADAPTIVE_DEFAULT, DESCRIPTIONS, PHYSICAL, SEMANTICS
 
 
@@ -43,6 +45,7 @@ class Config:
     seed: int = 0
     threads: int = 0  # 0 = all cores; never changes the image
     semantics: str = PHYSICAL  # which ground truth the estimator converges to
+    mistake: str = ""  # a known homework mistake switched on (renderer.mistakes); "" = none
 
     @property
     def adaptive(self) -> bool:
@@ -69,6 +72,8 @@ class Config:
             out += ["--seed", str(self.seed)]
         if self.semantics != PHYSICAL:
             out += ["--semantics", self.semantics]
+        if self.mistake:
+            out += ["--mistake", self.mistake]
         if with_threads and self.threads:
             out += ["-t", str(self.threads)]
         return out
@@ -119,6 +124,9 @@ def add_flags(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--semantics", dest="semantics", choices=SEMANTICS,
                         help="; ".join(f"{k}: {v}" for k, v in DESCRIPTIONS.items())
                         + f" [default {PHYSICAL}]")
+    parser.add_argument("--mistake", dest="mistake", metavar="NAME",
+                        help="render with a known homework mistake (renderer.mistakes); "
+                        "'--mistake help' lists them")
 
 
 def from_namespace(ns: argparse.Namespace, base: Config | None = None) -> Config:
@@ -126,7 +134,7 @@ def from_namespace(ns: argparse.Namespace, base: Config | None = None) -> Config
     cfg = base or Config()
     changes = {}
     for name in ("spp", "light_samples", "max_depth", "threads", "roulette", "seed",
-                 "semantics"):
+                 "semantics", "mistake"):
         v = getattr(ns, name, None)
         if v is not None:
             changes[name] = v
@@ -157,5 +165,8 @@ def from_namespace(ns: argparse.Namespace, base: Config | None = None) -> Config
     if cfg.roulette and cfg.semantics == COURSE:
         raise UserError("--rr is not the course binary's: under --semantics course Russian "
                         "roulette follows the staff solution's rule", where="command line")
+    if cfg.mistake and cfg.mistake not in CATALOGUE:
+        raise UserError(f"unknown mistake '{shown(cfg.mistake)}' (--mistake help lists them)",
+                        where="--mistake")
     limits.check_size(cfg.width, cfg.height)
     return cfg

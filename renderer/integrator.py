@@ -46,7 +46,15 @@ import math
 import numpy as np
 from numba import carray, njit, uint64
 
-from renderer.accel import any_hit, any_hit4, closest_hit, hit_normal, prim_material, stack_array
+from renderer.accel import (
+    _traverse,  # bvh_first_hit's traversal, outside accel.py
+    any_hit,
+    any_hit4,
+    closest_hit,
+    hit_normal,
+    prim_material,
+    stack_array,
+)
 from renderer.bsdf import C_EMIT, C_KIND, bsdf_f, bsdf_sample, is_delta
 from renderer.lights import (
     L_HIT,
@@ -57,8 +65,20 @@ from renderer.lights import (
     is_delta_light,
     sample_light,
 )
+from renderer.mistakes import (
+    BVH_FIRST_HIT,
+    DIVIDE_BY_LIGHTS,
+    DOUBLE_EMISSION,
+    HEMISPHERE_PDF_PI,
+    NO_COS,
+    NO_NS_AREA,
+    NO_PDF,
+    NO_SHADOW_EPS,
+    NO_ZERO_BOUNCE,
+    RR_NOT_DIVIDED,
+)
 from renderer.rng import _INV_2_53, _K_DIM, _K_PIXEL, _K_SAMPLE, _K_SEED, _S11, _mix
-from renderer.sampling import INV_2PI, onb, to_local, to_world, uniform_hemisphere
+from renderer.sampling import INV_2PI, INV_PI, onb, to_local, to_world, uniform_hemisphere
 from renderer.scene import MAT_EMISSION
 
 INF = math.inf
@@ -80,15 +100,25 @@ def draw(stream, dim):
     return float(_mix(stream + uint64(dim) * _K_DIM) >> _S11) * _INV_2_53
 
 
+@njit(cache=True, inline="always")
+def first_hit(acc, ox, oy, oz, dx, dy, dz, tmin, tmax):
+    """The mistake `bvh_first_hit` (renderer.mistakes): the hit of the first leaf that has
+    one, nearest box first, as the shadow-ray traversal stops, not the closest."""
+    return _traverse(acc, ox, oy, oz, dx, dy, dz, tmin, tmax, True, None)
+
+
 @njit(cache=True)
-def trace(acc, has_prims, lt, area_idx, ox, oy, oz, dx, dy, dz, tmin, tmax):
+def trace(acc, has_prims, lt, area_idx, ox, oy, oz, dx, dy, dz, tmin, tmax, mistake=0):
     """Closest hit among the BVH's primitives and the area lights.
 
     Returns (t, prim, b1, b2, light): prim ≥ 0 for a primitive, light ≥ 0 for an area
     light (then prim = −1); both −1 on a miss."""
     t, prim, b1, b2 = INF, -1, 0.0, 0.0
     if has_prims:
-        t, prim, b1, b2 = closest_hit(acc, ox, oy, oz, dx, dy, dz, tmin, tmax)
+        if mistake == BVH_FIRST_HIT:
+            t, prim, b1, b2 = first_hit(acc, ox, oy, oz, dx, dy, dz, tmin, tmax)
+        else:
+            t, prim, b1, b2 = closest_hit(acc, ox, oy, oz, dx, dy, dz, tmin, tmax)
     light = -1
     far = t if prim >= 0 else tmax
     for k in range(area_idx.shape[0]):
@@ -148,15 +178,17 @@ def emitted(acc, mt, lt, prim, light, b1, b2, px, py, pz, dx, dy, dz):
 @njit(cache=True)
 def direct_importance(acc, has_prims, mt, lt, area_idx, ns_area, eps, m,
                       px, py, pz, tx, ty, tz, bx, by, bz, nx, ny, nz,
-                      wox, woy, woz, stream, dim):
+                      wox, woy, woz, stream, dim, mistake):
     """`estimate_direct_lighting_importance`: ns_area samples of every non-delta light,
     one of every delta light, each weighted f·L·cos θ/pdf and kept if its shadow ray
     (tmin = eps, tmax = dist − eps) is clear.  Returns (r, g, b, shadow_rays, dim).
 
     The samples of a light go in groups of four: four are drawn, then their shadow rays
     are traced together (`occluded`), then the unoccluded ones are added in sample order,
-    so the sums are those of one sample at a time, bit for bit."""
+    so the sums are those of one sample at a time, bit for bit.  mistake: the code of a
+    renderer.mistakes entry switched on (0 = none)."""
     lr = lg = lb = 0.0
+    t0 = 0.0 if mistake == NO_SHADOW_EPS else eps
     shadow = 0
     # per sample of a group: direction, tmax, contribution if unoccluded
     wxs, wys, wzs, tms, crs, cgs, cbs = carray(stack_array(np.float64, 28), (7, 4))
@@ -179,7 +211,7 @@ def direct_importance(acc, has_prims, mt, lt, area_idx, ns_area, eps, m,
                 fr, fg, fb = bsdf_f(mt, m, wox, woy, woz, wix, wiy, wiz)
                 if fr == 0.0 and fg == 0.0 and fb == 0.0:
                     continue
-                s = wiz / pdf
+                s = _weight(wiz, pdf, mistake, False)
                 live |= 1 << r
                 wxs[r], wys[r], wzs[r], tms[r] = wx, wy, wz, dist - eps
                 crs[r], cgs[r], cbs[r] = fr * er * s, fg * eg * s, fb * eb * s
@@ -188,7 +220,7 @@ def direct_importance(acc, has_prims, mt, lt, area_idx, ns_area, eps, m,
             blocked = occluded(acc, has_prims, lt, area_idx, px, py, pz,
                                (wxs[0], wxs[1], wxs[2], wxs[3]),
                                (wys[0], wys[1], wys[2], wys[3]),
-                               (wzs[0], wzs[1], wzs[2], wzs[3]), eps,
+                               (wzs[0], wzs[1], wzs[2], wzs[3]), t0,
                                (tms[0], tms[1], tms[2], tms[3]), live)
             for r in range(4):
                 if live >> r & 1:
@@ -197,16 +229,33 @@ def direct_importance(acc, has_prims, mt, lt, area_idx, ns_area, eps, m,
                         sr += crs[r]
                         sg += cgs[r]
                         sb += cbs[r]
+        if mistake == NO_NS_AREA:
+            ns = 1
         lr += sr / ns
         lg += sg / ns
         lb += sb / ns
+    if mistake == DIVIDE_BY_LIGHTS:
+        lr, lg, lb = lr / lt.shape[0], lg / lt.shape[0], lb / lt.shape[0]
     return lr, lg, lb, shadow, dim
+
+
+@njit(cache=True, inline="always")
+def _weight(cos, pdf, mistake, uniform):
+    """cos θ/pdf of a direct-light sample, or what the mistakes no_cos, no_pdf and (for a
+    `uniform` hemisphere sample) hemisphere_pdf_pi make of it; `pdf` is the true one."""
+    if mistake == NO_COS:
+        cos = 1.0
+    if mistake == NO_PDF:
+        return cos
+    if uniform and mistake == HEMISPHERE_PDF_PI:
+        return cos / INV_PI
+    return cos / pdf
 
 
 @njit(cache=True)
 def direct_hemisphere(acc, has_prims, mt, lt, area_idx, ns_area, eps, m,
                       px, py, pz, tx, ty, tz, bx, by, bz, nx, ny, nz,
-                      wox, woy, woz, stream, dim):
+                      wox, woy, woz, stream, dim, mistake):
     """`estimate_direct_lighting_hemisphere`: lights × ns_area uniform hemisphere rays
     (the homework's count), each adding the emission it hits times f·cos θ/(1/2π).
     Returns (r, g, b, rays, dim)."""
@@ -218,8 +267,9 @@ def direct_hemisphere(acc, has_prims, mt, lt, area_idx, ns_area, eps, m,
         dim += 2
         wix, wiy, wiz = uniform_hemisphere(u1, u2)
         wx, wy, wz = to_world(wix, wiy, wiz, tx, ty, tz, bx, by, bz, nx, ny, nz)
-        t, prim, b1, b2, light = trace(acc, has_prims, lt, area_idx, px, py, pz,
-                                       wx, wy, wz, eps, INF)
+        t, prim, b1, b2, light = trace(acc, has_prims, lt, area_idx, px, py, pz, wx, wy, wz,
+                                       0.0 if mistake == NO_SHADOW_EPS else eps, INF,
+                                       mistake)
         if prim < 0 and light < 0:
             continue
         er, eg, eb = emitted(acc, mt, lt, prim, light, b1, b2, px + t * wx, py + t * wy,
@@ -227,30 +277,32 @@ def direct_hemisphere(acc, has_prims, mt, lt, area_idx, ns_area, eps, m,
         if er == 0.0 and eg == 0.0 and eb == 0.0:
             continue
         fr, fg, fb = bsdf_f(mt, m, wox, woy, woz, wix, wiy, wiz)
-        s = wiz / INV_2PI
+        s = _weight(wiz, INV_2PI, mistake, True)
         lr += fr * er * s
         lg += fg * eg * s
         lb += fb * eb * s
-    if n > 0:
-        lr, lg, lb = lr / n, lg / n, lb / n
+    d = lt.shape[0] if mistake == NO_NS_AREA else n
+    if d > 0:
+        lr, lg, lb = lr / d, lg / d, lb / d
     return lr, lg, lb, n, dim
 
 
 @njit(cache=True)
 def path_radiance(acc, has_prims, mt, lt, area_idx, max_depth, accumulate, roulette,
                   hemisphere, ns_area, eps, stream, ox, oy, oz, dx, dy, dz, tmin, tmax,
-                  staff_roulette=False):
+                  staff_roulette=False, mistake=0):
     """Radiance along one camera ray: (r, g, b, shadow_rays, bounce_rays).
 
     staff_roulette: the staff solution's Russian roulette (the course semantics) instead
     of the fixed `roulette`: continue with p = clamp(10·Y(f), 0, 1) of the sampled BSDF
-    value f, β /= p, at every bounce but the first when max_depth > 1."""
+    value f, β /= p, at every bounce but the first when max_depth > 1.
+    mistake: the code of a renderer.mistakes entry switched on (0 = none)."""
     t, prim, b1, b2, light = trace(acc, has_prims, lt, area_idx, ox, oy, oz, dx, dy, dz,
-                                   tmin, tmax)
+                                   tmin, tmax, mistake)
     if prim < 0 and light < 0:
         return 0.0, 0.0, 0.0, 0, 0
     lr = lg = lb = 0.0
-    if accumulate or max_depth == 0:
+    if (accumulate or max_depth == 0) and mistake != NO_ZERO_BOUNCE:
         lr, lg, lb = emitted(acc, mt, lt, prim, light, b1, b2, ox + t * dx, oy + t * dy,
                              oz + t * dz, dx, dy, dz)
     shadow = bounce = 0
@@ -273,12 +325,12 @@ def path_radiance(acc, has_prims, mt, lt, area_idx, max_depth, accumulate, roule
                 er, eg, eb, n, dim = direct_hemisphere(
                     acc, has_prims, mt, lt, area_idx, ns_area, eps, m, px, py, pz,
                     tx, ty, tz, bx, by, bz, nx, ny, nz, wox, woy, woz,
-                    stream, dim)
+                    stream, dim, mistake)
             else:
                 er, eg, eb, n, dim = direct_importance(
                     acc, has_prims, mt, lt, area_idx, ns_area, eps, m, px, py, pz,
                     tx, ty, tz, bx, by, bz, nx, ny, nz, wox, woy, woz,
-                    stream, dim)
+                    stream, dim, mistake)
             shadow += n
             lr += br * er
             lg += bg * eg
@@ -290,8 +342,9 @@ def path_radiance(acc, has_prims, mt, lt, area_idx, max_depth, accumulate, roule
             dim += 1
             if u < roulette:
                 break
-            q = 1.0 / (1.0 - roulette)
-            br, bg, bb = br * q, bg * q, bb * q
+            if mistake != RR_NOT_DIVIDED:
+                q = 1.0 / (1.0 - roulette)
+                br, bg, bb = br * q, bg * q, bb * q
         u1 = draw(stream, dim)
         u2 = draw(stream, dim + 1)
         u3 = draw(stream, dim + 2)
@@ -306,7 +359,8 @@ def path_radiance(acc, has_prims, mt, lt, area_idx, max_depth, accumulate, roule
             dim += 1
             if u >= p:
                 break
-            w /= p
+            if mistake != RR_NOT_DIVIDED:
+                w /= p
         br, bg, bb = br * fr * w, bg * fg * w, bb * fb * w
         if br == 0.0 and bg == 0.0 and bb == 0.0:
             break
@@ -314,10 +368,10 @@ def path_radiance(acc, has_prims, mt, lt, area_idx, max_depth, accumulate, roule
         ox, oy, oz = px, py, pz
         bounce += 1
         t, prim, b1, b2, light = trace(acc, has_prims, lt, area_idx, ox, oy, oz,
-                                       dx, dy, dz, eps, INF)
+                                       dx, dy, dz, eps, INF, mistake)
         if prim < 0 and light < 0:
             break
-        if delta and keep:
+        if (delta or mistake == DOUBLE_EMISSION) and keep:
             er, eg, eb = emitted(acc, mt, lt, prim, light, b1, b2, ox + t * dx, oy + t * dy,
                                  oz + t * dz, dx, dy, dz)
             lr += br * er
@@ -328,11 +382,12 @@ def path_radiance(acc, has_prims, mt, lt, area_idx, max_depth, accumulate, roule
 
 
 @njit(cache=True)
-def normal_color(acc, has_prims, lt, area_idx, ox, oy, oz, dx, dy, dz, tmin, tmax):
+def normal_color(acc, has_prims, lt, area_idx, ox, oy, oz, dx, dy, dz, tmin, tmax,
+                 mistake=0):
     """The homework's Part 1 debug view: n·0.5 + 0.5 of the shading normal as stored
     (not turned towards the camera); black on a miss."""
     t, prim, b1, b2, light = trace(acc, has_prims, lt, area_idx, ox, oy, oz, dx, dy, dz,
-                                   tmin, tmax)
+                                   tmin, tmax, mistake)
     if light >= 0:
         return (lt[light, L_N] * 0.5 + 0.5, lt[light, L_N + 1] * 0.5 + 0.5,
                 lt[light, L_N + 2] * 0.5 + 0.5)

@@ -27,7 +27,7 @@ import numpy as np
 from numba import njit, prange, types
 from numba.extending import intrinsic
 
-from renderer import limits
+from renderer import limits, mistakes
 from renderer.accel import Accel, build_accel
 from renderer.bsdf import material_table
 from renderer.camera import Camera, place
@@ -35,6 +35,7 @@ from renderer.cli import stop_flag, stop_requested
 from renderer.config import Config
 from renderer.integrator import draw, normal_color, path_radiance, sample_stream
 from renderer.lights import light_table
+from renderer.mistakes import FLIPPED, NO_JITTER
 from renderer.raygen import camera_array, camera_ray
 from renderer.result import RenderResult
 from renderer.sampling import luminance
@@ -61,15 +62,20 @@ def _flag_set(typingctx, flag):
 @njit(cache=True, parallel=True, nogil=True)
 def _render_pixels(acc, has_prims, mt, lt, area_idx, cam, width, npix,
                    spp, batch, tol, max_depth, accumulate, roulette, hemisphere, ns_area,
-                   eps, seed, normals, course, out_sum, out_sq, out_count, out_stats, stop):
+                   eps, seed, normals, course, mistake, out_sum, out_sq, out_count, out_stats,
+                   stop):
     """Render pixels 0 … npix−1 (row-major, top row first) into the output arrays.
 
     course: the staff solution's roulette and stopping rule (`_checks` says when it tests).
     stop: renderer.cli.stop_flag(); once it is set every pixel stops at its next sample,
-    so a stop signal ends the launch within a sample's time (the result is thrown away)."""
+    so a stop signal ends the launch within a sample's time (the result is thrown away).
+    mistake: the code of a renderer.mistakes entry switched on (0 = none)."""
     tmin, tmax = cam[-2], cam[-1]
+    height = npix // width
     for pix in prange(npix):
         row, col = pix // width, pix % width
+        if mistake == FLIPPED:
+            row = height - 1 - row
         sr = sg = sb = qr = qg = qb = 0.0
         s1 = s2 = 0.0
         n = shadow = bounce = bad = 0
@@ -77,19 +83,19 @@ def _render_pixels(acc, has_prims, mt, lt, area_idx, cam, width, npix,
             if _flag_set(stop):
                 break
             stream = sample_stream(seed, pix, s)
-            if spp == 1:
+            if spp == 1 or mistake == NO_JITTER:
                 u, v = 0.5, 0.5
             else:
                 u, v = draw(stream, 0), draw(stream, 1)
             ox, oy, oz, dx, dy, dz = camera_ray(cam, row, col, u, v)
             if normals:
                 r, g, b = normal_color(acc, has_prims, lt, area_idx, ox, oy, oz, dx, dy, dz,
-                                       tmin, tmax)
+                                       tmin, tmax, mistake)
             else:
                 r, g, b, ns, nb = path_radiance(
                     acc, has_prims, mt, lt, area_idx, max_depth, accumulate, roulette,
                     hemisphere, ns_area, eps, stream, ox, oy, oz, dx, dy, dz, tmin, tmax,
-                    course)
+                    course, mistake)
                 shadow += ns
                 bounce += nb
             if not (math.isfinite(r) and math.isfinite(g) and math.isfinite(b)):
@@ -175,10 +181,14 @@ def render(scene: Scene, config: Config, *, accel: Accel | None = None,
     out_stats = np.zeros((npix, 4), np.int64)
     batch = config.adaptive_batch if config.adaptive else 0
     args = (acc, acc.n_prims > 0, mt, lt, area_idx, cam, width)
-    params = (config.spp, batch, float(config.adaptive_tol), config.max_depth,
+    mistake = mistakes.code_of(config.mistake)
+    depth = config.max_depth + {mistakes.DEPTH_MINUS_ONE: -1,
+                                mistakes.DEPTH_PLUS_ONE: 1}.get(mistake, 0)
+    params = (config.spp, batch, float(config.adaptive_tol), max(depth, 0),
               config.accumulate, float(config.roulette), config.hemisphere,
               config.light_samples, scene_epsilon(scene), config.seed, shading == "normals",
-              config.semantics == COURSE, out_sum, out_sq, out_count, out_stats, stop_flag())
+              config.semantics == COURSE, mistake, out_sum, out_sq, out_count, out_stats,
+              stop_flag())
 
     threads_before = numba.get_num_threads()
     if config.threads:

@@ -1,0 +1,125 @@
+"""Each catalogued homework mistake (renderer.mistakes) changes the image the way its
+docstring says.  The mistake and the correct render share their seed, so most effects are
+exact per pixel (a scale, an inequality, an equality with another config), not statistical;
+tiny images keep the file fast."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from renderer.collada import load
+from renderer.config import Config
+from renderer.errors import UserError
+from renderer.mistakes import CATALOGUE, describe
+from renderer.render import render
+
+SCENES = Path(__file__).resolve().parents[1] / "scenes"
+SIZE = "-r 24 18"
+
+
+@pytest.fixture(scope="module")
+def box():
+    return load(SCENES / "cornell_spheres.dae")
+
+
+def _pair(scene, text: str, mistake: str, shading: str = "radiance"):
+    cfg = Config.parse(f"{text} {SIZE}")
+    ok = render(scene, cfg, shading=shading).mean
+    bad = render(scene, cfg.with_(mistake=mistake), shading=shading).mean
+    return ok, bad
+
+
+def test_every_mistake_is_listed_and_named_in_the_config():
+    text = describe()
+    for name, m in CATALOGUE.items():
+        assert name in text and m.function and m.doc
+        cfg = Config.parse(f"-s 4 --mistake {name}")
+        assert cfg.mistake == name and Config.parse(str(cfg)) == cfg
+        assert cfg.key() != Config(spp=4).key()  # so every cache keeps it apart
+    with pytest.raises(UserError, match="unknown mistake"):
+        Config.parse("--mistake no_such_bug")
+
+
+def test_no_cos_brightens_direct_light(box):
+    ok, bad = _pair(box, "-s 8 -l 2 -m 1 -o 0", "no_cos")
+    assert (bad >= ok - 1e-12).all() and bad.mean() > 1.1 * ok.mean()
+
+
+def test_no_pdf_changes_area_light_by_orders(box):
+    ok, bad = _pair(box, "-s 8 -l 2 -m 1 -o 0", "no_pdf")
+    assert bad.mean() > 3 * ok.mean() or bad.mean() < ok.mean() / 3
+
+
+def test_hemisphere_pdf_pi_halves_hemisphere_direct_light(box):
+    ok, bad = _pair(box, "-s 8 -l 2 -m 1 -o 0 -H", "hemisphere_pdf_pi")
+    np.testing.assert_allclose(bad, 0.5 * ok, rtol=1e-9, atol=1e-15)
+    ok, same = _pair(box, "-s 8 -l 2 -m 1 -o 0", "hemisphere_pdf_pi")  # light sampling: none
+    np.testing.assert_array_equal(same, ok)
+
+
+def test_no_ns_area_multiplies_area_light_by_l(box):
+    ok, bad = _pair(box, "-s 8 -l 4 -m 1 -o 0", "no_ns_area")
+    np.testing.assert_allclose(bad, 4 * ok, rtol=1e-9, atol=1e-15)
+
+
+def test_divide_by_lights_divides_by_the_light_count(box):
+    lights = box.lights
+    two = replace(lights, **{f: np.concatenate([getattr(lights, f)] * 2)
+                             for f in ("kind", "radiance", "position", "direction", "dim_x",
+                                       "dim_y")}, names=lights.names * 2)
+    ok, bad = _pair(replace(box, lights=two), "-s 8 -m 1 -o 0", "divide_by_lights")
+    np.testing.assert_allclose(bad, ok / 2, rtol=1e-9, atol=1e-15)
+
+
+def test_double_emission_brightens_what_sees_the_light(box):
+    ok, bad = _pair(box, "-s 8 -m 2", "double_emission")
+    assert (bad >= ok - 1e-12).all() and bad.mean() > 1.2 * ok.mean()
+    ok, same = _pair(box, "-s 8 -m 1", "double_emission")  # no bounce ray at -m 1
+    np.testing.assert_array_equal(same, ok)
+
+
+def test_rr_not_divided_darkens_indirect_light(box):
+    ok, bad = _pair(box, "-s 8 -m 4 --rr 0.35", "rr_not_divided")
+    assert (bad <= ok + 1e-12).all() and bad.mean() < 0.99 * ok.mean()
+
+
+@pytest.mark.parametrize(("name", "step"), [("depth_minus_one", -1), ("depth_plus_one", 1)])
+def test_depth_off_by_one_is_the_neighbouring_depth(box, name, step):
+    cfg = Config.parse(f"-s 4 -m 2 {SIZE}")
+    bad = render(box, cfg.with_(mistake=name)).mean
+    np.testing.assert_array_equal(bad, render(box, cfg.with_(max_depth=2 + step)).mean)
+    assert CATALOGUE[name].equivalent(cfg) == cfg.with_(max_depth=2 + step)
+
+
+def test_no_zero_bounce_blacks_out_the_light(box):
+    cfg = Config.parse("-s 2 -m 0 -r 8 400")  # a tall view: it reaches the ceiling light
+    ok = render(box, cfg).mean
+    assert ok.max() > 0 and not render(box, cfg.with_(mistake="no_zero_bounce")).mean.any()
+
+
+def test_no_jitter_point_samples_the_pixel_centre(box):
+    cfg = Config.parse("-s 4 -r 96 72")
+    bad = render(box, cfg.with_(mistake="no_jitter"), shading="normals").mean
+    centre = render(box, cfg.with_(spp=1), shading="normals").mean
+    np.testing.assert_allclose(bad, centre, rtol=1e-12)
+    assert not np.allclose(render(box, cfg, shading="normals").mean, centre)
+
+
+def test_flipped_turns_the_image_upside_down(box):
+    ok, bad = _pair(box, "-s 1", "flipped", shading="normals")
+    np.testing.assert_array_equal(bad, ok[::-1])
+
+
+def test_bvh_first_hit_speckles_some_pixels(box):
+    ok, bad = _pair(box, "-s 1 -m 3 -r 48 36", "bvh_first_hit")  # the bounce rays find them
+    differs = np.abs(bad - ok).max(axis=-1) > 1e-9
+    assert 0 < differs.mean() < 0.5, differs.mean()
+
+
+def test_no_shadow_eps_is_acne(box):
+    ok, bad = _pair(box, "-s 8 -m 1 -o 0", "no_shadow_eps")
+    assert (bad <= ok + 1e-12).all() and bad.mean() < 0.8 * ok.mean()
