@@ -48,6 +48,12 @@ def calibration_dir(reference: Path) -> Path:
     return Path(reference) / "calibration"
 
 
+def mistake_dir(reference: Path) -> Path:
+    """The grader's renders of known mistakes (harness.grade.mistakes), beside the
+    references they stand in for."""
+    return Path(reference) / "mistakes"
+
+
 def export_dir(reference: Path, export_digest: str) -> Path:
     return Path(reference) / "scenes" / export_digest[:24]
 

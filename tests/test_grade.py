@@ -495,7 +495,7 @@ def test_one_bounce_too_few_is_biased_and_named(real, tmp_path):
     g = group.grader.grade(_submit(tmp_path, img, "bounce"))
     assert g.verdict == "biased", g.summary
     assert g.family.pooled_by_name("shadowed").estimate < 0
-    assert g.cause and g.cause["name"] == "missing_bounce", g.summary
+    assert g.cause and g.cause["name"] == "depth_minus_one", g.summary
     assert "one bounce too few" in g.summary
 
 

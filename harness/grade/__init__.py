@@ -44,6 +44,7 @@ from pathlib import Path
 import numpy as np
 from scipy import stats as sps
 
+from harness import caches
 from harness.executor import Planner, Task
 from harness.grade.calibrate import (
     Calibration,
@@ -61,10 +62,17 @@ from harness.grade.calibrate import (
 )
 from harness.grade.family import Family, Y, noise_ratio, run_family
 from harness.grade.manifest import Spec
-from harness.grade.mistakes import Candidate, candidates_for, other_truth
+from harness.grade.mistakes import (
+    Candidate,
+    Fit,
+    candidates_for,
+    choose,
+    other_truth,
+)
 from harness.grade.submission import Submission
 from harness.mitsuba.reference import reference, reference_tasks
 from harness.plan import grade_block, reference_config, reference_spp
+from harness.render_cache import RenderCache, render_task
 from harness.stats import VarianceTerm, block_mean, upsample
 from renderer.accel import build_accel
 from renderer.camera import place
@@ -228,25 +236,22 @@ class Grader:
                      display=sub.display, block_bias=block_bias, no_power=no_power)
 
     def explain(self, sub: Submission, fam: Family) -> dict | None:
-        """Fit the submission against the expected images of known mistakes: a free global
-        scale (fitted on the whole image) and each candidate (its own Mitsuba reference).  A
-        fit explains the submission when the same family of tests, run against it, rejects
-        nothing; among those the one with the smallest Σ z² over the blocks wins, the scale
-        charged 2 for its fitted parameter (AIC).  The other truth is fitted with that
-        truth's own grader (its noise and centre).  None when nothing explains it."""
+        """Fit the submission against the expected images of known mistakes (each
+        candidate's centre, or the other truth's own grader: its noise and centre) with the
+        same family of tests, and as a fallback against a free global scale (fitted on the
+        whole image); harness.grade.mistakes.choose names the cause, or None."""
         null = self.null(sub.encoding)
         c = self.centre
         whole = fam.pooled_by_name("whole")
-        fits = []
+        scale = None
         if whole is not None and math.isfinite(whole.se) and whole.estimate > -1.0:
             lam = 1.0 + whole.estimate
-            scaled = null.recentred(lam * c.mean, lam**2 * c.var, c.dof)
-            sfam, _ = self._test(sub.values, scaled)
+            sfam, _ = self._test(sub.values, null.recentred(lam * c.mean, lam**2 * c.var, c.dof))
             word = "dark" if lam < 1 else "bright"
-            fits.append(("global_scale", sfam, 2.0,
-                         f"a global scale: the whole image is {abs(lam - 1):.1%} too {word} "
-                         f"(×{lam:.3f}), as from a missing Russian-roulette compensation "
-                         f"(1/continuation probability) or a wrong pdf or π factor"))
+            scale = Fit("global_scale", f"a global scale fits: the whole image is "
+                        f"{abs(lam - 1):.1%} too {word} (×{lam:.3f}), as from a wrong constant "
+                        f"factor (a pdf, a π, a roulette compensation)", sfam)
+        fits = []
         for cand in self.candidates:
             try:
                 if cand.judge is not None:
@@ -257,15 +262,8 @@ class Grader:
                     cfam, _ = self._test(sub.values, null.recentred(cc.mean, cc.var, cc.dof))
             except UserError:
                 continue
-            fits.append((cand.name, cfam, 0.0, cand.cause))
-        good = [(f.chi2 + penalty, name, f, text) for name, f, penalty, text in fits
-                if not f.reject]
-        if not good:
-            return None
-        good.sort(key=lambda t: t[0])
-        _, name, f, text = good[0]
-        return {"name": name, "text": text, "p_value": f.p_family,
-                "also": [n for _, n, _, _ in good[1:]]}
+            fits.append(Fit(cand.name, cand.cause, cfam))
+        return choose(fits, scale)
 
 
 def _location(box: tuple[int, int, int, int], shape: tuple[int, int]) -> str:
@@ -315,7 +313,7 @@ def _summary(g: Grade) -> str:
         if g.cause:
             parts.append(f"Likely cause: {g.cause['text']}.")
         else:
-            parts.append("No known pattern fits.")
+            parts.append("No known mistake fits.")
     elif g.verdict == "cannot tell":
         parts = [f"CANNOT TELL: {g.reason} (p = {g.p_value:.2g}; {test}).", overall]
     else:
@@ -369,7 +367,12 @@ def build_group(scene_path: Path, config: Config, *, k: int, ref_spp: int | None
         return Centre.of(reference(scene, camera, reference_config(cfg, spp),
                                    cache_dir=cache_dir, refresh=refresh), stopping)
 
-    candidates = candidates_for(scene, config, expected_for)
+    mistakes = RenderCache(caches.mistake_dir(Path(cache_dir)))
+
+    def rendered_for(cfg: Config) -> Centre:
+        return Centre.of(mistakes.render(scene, cfg, accel=accel, camera=camera), stopping)
+
+    candidates = candidates_for(scene, config, expected_for, rendered_for)
     if other is not None and (cand := other_truth(scene, config, *other)) is not None:
         candidates.append(cand)
     grader = Grader(ref, cal, config=config, stopping=stopping, alpha=alpha, block=block,
@@ -394,12 +397,18 @@ def grade_tasks(groups: Iterable[tuple[Path, Config]], *, k: int, ref_spp: int |
         scene = load(scene_path)
         camera = place(scene, config.width, config.height)
         label = f"{Path(scene_path).stem} / {config}"
-        wanted = [config]
-        for cand in candidates_for(scene, config, wanted.append):
-            cand.expected()  # records the config this candidate's reference renders
+        wanted, ours = [config], []
+        for cand in candidates_for(scene, config, wanted.append, ours.append):
+            cand.expected()  # records the config this candidate's reference or render is
         spp = reference_spp(config.spp, ref_spp, grading=True)
         for cfg in wanted:
             reference_tasks(plan, label, scene, camera, reference_config(cfg, spp), cache_dir)
+        mistakes = RenderCache(caches.mistake_dir(cache_dir))
+        for cfg in ours:
+            key = mistakes.key(scene, cfg, camera=camera)
+            plan.add(key, mistakes.has(key),
+                     Task(f"{label} (mistake {cfg.mistake})", render_task,
+                          (scene, camera, cfg, "radiance", str(mistakes.folder))))
         for cfg in [config, fixed_config(config)] if config.adaptive else \
                 [shared_config(scene, config)]:
             key = calibration_key(scene, cfg, replicate_seeds(k))

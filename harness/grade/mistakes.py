@@ -1,16 +1,22 @@
 """Known mistakes the grader tries when a submission is biased: each with the expected
-image it converges to (a Mitsuba reference of a neighbouring config, or the other ground
-truth), so that a fit can say "this looks like one bounce too few" or "this follows the
-starter code, not physics" rather than only "biased"."""
+image it converges to (a Mitsuba reference of a neighbouring config, our render with a
+catalogued homework mistake switched on (renderer.mistakes), or the other ground truth),
+so that a fit can say "this looks like the cosine term missing from direct lighting" or
+"this follows the starter code, not physics" rather than only "biased"; and the rule that
+names one (`choose`)."""
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 from harness.grade.calibrate import Centre
+from harness.grade.family import Family
+from renderer import limits
 from renderer.config import Config
+from renderer.mistakes import CATALOGUE
 from renderer.scene import DELTA_LIGHTS, LIGHT_AREA, Scene
 from renderer.semantics import COURSE, PHYSICAL
 
@@ -28,19 +34,49 @@ class Candidate:
     judge: Callable[[], Any] | None = None  # () -> harness.grade.Grader
 
 
-def candidates_for(scene: Scene, config: Config, expected_for: Callable[[Config], Centre]
-                   ) -> list[Candidate]:
-    """The known mistakes worth fitting for this scene and config; expected_for(cfg) is the
-    centre of a correct render of cfg under the grader's truth."""
+MISTAKE_SPP = 4  # a mistake's expected image: our render at 4× the submission's spp
+MISTAKE_SEED = 0x3157_0000  # far from the replicates' and the seeds people pick
+# "Clearly better than the runner-up": Σz² at least this much smaller, a Gaussian likelihood
+# ratio exp(Δ/2) of 100 or more in favour of the winner.
+CLEAR_MARGIN = 2.0 * math.log(100.0)
+
+
+def mistake_config(config: Config, name: str) -> Config:
+    """The render whose mean is catalogued mistake `name`'s expected image: the
+    submission's config with the mistake switched on, at fixed MISTAKE_SPP × its spp (an
+    adaptive config's stopping bias is added to its centre, as to the reference's) and a
+    seed of its own."""
+    spp = min(config.spp * MISTAKE_SPP, limits.BOUNDS["-s"].hi)
+    return config.with_(mistake=name, spp=spp, seed=MISTAKE_SEED, adaptive_batch=0,
+                        adaptive_tol=Config.adaptive_tol)
+
+
+def candidates_for(scene: Scene, config: Config, expected_for: Callable[[Config], Centre],
+                   rendered_for: Callable[[Config], Centre]) -> list[Candidate]:
+    """The known mistakes worth fitting for this scene and config: every entry of the
+    homework's catalogue (renderer.mistakes) that changes this config's expected image,
+    and light and hemisphere sampling swapped where delta lights exist.
+
+    expected_for(cfg) is the centre of a correct render of cfg under the grader's truth
+    (its Mitsuba reference); a mistake that equals a correct render of another config (max
+    depth off by one) is fitted against that.  rendered_for(cfg) is the mean of OUR render
+    of cfg: the other mistakes have no Mitsuba counterpart, and their expected image is
+    rendered by our renderer with the mistake switched on.  That is no breach of "ground
+    truth is Mitsuba's": a candidate is a hypothesis about what went wrong, not the truth a
+    verdict is judged against, and our renderer agrees with Mitsuba where it is correct
+    (the gates), so its mistaken variant is the mistake's expectation."""
     out = []
-    m = config.max_depth
-    if config.accumulate and m >= 1:
-        out.append(Candidate(
-            "missing_bounce",
-            f"one bounce too few: the submission agrees with the -m {m - 1} ground truth "
-            f"(max ray depth off by one)",
-            lambda: expected_for(config.with_(max_depth=m - 1))))
-    if any(scene.has_light(k) for k in DELTA_LIGHTS) and m >= 1:
+    for m in CATALOGUE.values():
+        if not m.applies(scene, config):
+            continue
+        cause = f"{m.summary[0].lower()}{m.summary[1:].rstrip('.')} (in {m.function})"
+        if m.equivalent is not None:
+            other = m.equivalent(config)
+            out.append(Candidate(m.name, cause, lambda c=other: expected_for(c)))
+        else:
+            out.append(Candidate(m.name, cause,
+                                 lambda n=m.name: rendered_for(mistake_config(config, n))))
+    if any(scene.has_light(k) for k in DELTA_LIGHTS) and config.max_depth >= 1:
         if config.hemisphere:
             text = ("light sampling where hemisphere sampling (-H) was asked: the submission "
                     "sees the point/directional lights that hemisphere sampling cannot")
@@ -50,6 +86,44 @@ def candidates_for(scene: Scene, config: Config, expected_for: Callable[[Config]
         out.append(Candidate("hemisphere_mixup", text,
                              lambda: expected_for(config.with_(hemisphere=not config.hemisphere))))
     return out
+
+
+@dataclass
+class Fit:
+    """One hypothesis run through the grader's family of tests: the hypothesis' name, its
+    cause in words, and the family (its Σz² and whether it rejects)."""
+
+    name: str
+    text: str
+    family: Family
+
+
+def choose(fits: Sequence[Fit], scale: Fit | None) -> dict | None:
+    """The likely cause of a biased submission, or None.
+
+    A known mistake is named only when it fits (the family of tests against its expected
+    image rejects nothing) and is clearly better than the runner-up among those that fit
+    (Σz² smaller by CLEAR_MARGIN); two that fit about equally are both named as "cannot be
+    told apart" and neither is blamed.  Otherwise, a global scale that fits is reported as
+    what it is, a scale, not a diagnosis."""
+    ranked = sorted(fits, key=lambda f: f.family.chi2)
+    ranking = [{"name": f.name, "chi2": f.family.chi2, "fits": not f.family.reject,
+                "p_value": f.family.p_family} for f in ranked]
+    good = [f for f in ranked if not f.family.reject]
+    margin = good[1].family.chi2 - good[0].family.chi2 if len(good) > 1 else math.inf
+    if good and margin >= CLEAR_MARGIN:
+        best = good[0]
+        return {"name": best.name, "text": best.text, "p_value": best.family.p_family,
+                "margin": margin, "runner_up": good[1].name if len(good) > 1 else None,
+                "also": [], "ranking": ranking}
+    tied = [f.name for f in good if f.family.chi2 - good[0].family.chi2 < CLEAR_MARGIN]
+    if scale is None or scale.family.reject:
+        return None
+    lead = (f"no known mistake fits clearly ({' and '.join(tied)} fit about equally)"
+            if tied else "no known mistake fits")
+    return {"name": scale.name, "text": f"{lead}; only {scale.text}",
+            "p_value": scale.family.p_family, "margin": None, "runner_up": None,
+            "also": tied, "ranking": ranking}
 
 
 def other_truth(scene: Scene, config: Config, other: Config,
