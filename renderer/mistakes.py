@@ -15,8 +15,9 @@ grader can take that config's Mitsuba reference instead of rendering the mistake
 
 The kernels (renderer.integrator, renderer.render) test the integer `code` of the one
 mistake switched on, 0 when none: a compare of a register per site, with no extra memory
-traffic, and the correct estimator's arithmetic unchanged (`harness.bench mistakes --ab`
-measures it).  Depth mistakes change only the depth the kernel is given.  This module is
+traffic, and the correct estimator's arithmetic unchanged: a correct render is bit for
+bit what it was before the catalogue existed, in the same time (README, "Known
+mistakes").  Depth mistakes change only the depth the kernel is given.  This module is
 the catalogue only (no numba), so that Config can check a name without loading kernels.
 """
 

@@ -123,3 +123,19 @@ def test_bvh_first_hit_speckles_some_pixels(box):
 def test_no_shadow_eps_is_acne(box):
     ok, bad = _pair(box, "-s 8 -m 1 -o 0", "no_shadow_eps")
     assert (bad <= ok + 1e-12).all() and bad.mean() < 0.8 * ok.mean()
+
+
+def test_tiny_bench_names_mistakes_and_blames_no_correct_render(tmp_path):
+    """harness.bench mistakes at its tiny size (a bundled scene, -r 32 24, 16 spp) on three
+    mistakes the grader sees: each named right, the correct render not blamed."""
+    pytest.importorskip("mitsuba", reason="Mitsuba 3 renders the ground truth")
+    from harness.bench.mistakes import SIZES, run, table
+
+    names = ["no_cos", "no_ns_area", "no_shadow_eps"]
+    record = run(SIZES["tiny"], trials=1, cache_dir=tmp_path, truth="course", names=names,
+                 log=lambda _: None)
+    print(table(record))
+    assert record["correct"]["blamed"] == 0
+    for name in names:
+        row = record["mistakes"][name]
+        assert row["right"] == row["trials"] == 1, (name, row)

@@ -1,4 +1,4 @@
-"""Benchmarks: `python -m harness.bench {bvh,render,executor,all} [ARGS…]`.
+"""Benchmarks: `python -m harness.bench {bvh,render,executor,mistakes,all} [ARGS…]`.
 
     python -m harness.bench bvh [SCENES…] [--json PATH]   BVH build and ray throughput
                                                            (harness.bench.bvh)
@@ -6,6 +6,9 @@
                                                            (harness.bench.render)
     python -m harness.bench executor [--workers N …]      the quick report on 1 and N
                                                            local worker processes
+    python -m harness.bench mistakes [--quick|--full|--tiny] does the grader name the
+                                                           homework's known mistakes
+                                                           (harness.bench.mistakes)
     python -m harness.bench all                            bvh and render, with defaults
 """
 
@@ -13,11 +16,11 @@ from __future__ import annotations
 
 import sys
 
-from harness.bench import bvh, executor, render
+from harness.bench import bvh, executor, mistakes, render
 from renderer.cli import run_cli
 from renderer.errors import UserError
 
-USAGE = ("usage: python -m harness.bench {bvh,render,executor,all} [ARGS...]  "
+USAGE = ("usage: python -m harness.bench {bvh,render,executor,mistakes,all} [ARGS...]  "
          "(-h after one for help)")
 
 
@@ -40,7 +43,8 @@ def _executor(argv: list[str]) -> int:
     return executor.main(argv)
 
 
-COMMANDS = {"bvh": _bvh, "render": _render, "executor": _executor, "all": _all}
+COMMANDS = {"bvh": _bvh, "render": _render, "executor": _executor,
+            "mistakes": mistakes.main, "all": _all}
 
 
 def main(argv: list[str]) -> int:
