@@ -26,13 +26,26 @@ from __future__ import annotations
 import inspect
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 from renderer.scene import LIGHT_AREA, Scene
 from renderer.semantics import COURSE
 
-if TYPE_CHECKING:  # config.py imports this module to check a name
-    from renderer.config import Config
+
+class Config(Protocol):
+    """What the catalogue reads of a renderer.config.Config (which imports this module to
+    check a name, so it cannot import that class back)."""
+
+    spp: int
+    light_samples: int
+    max_depth: int
+    accumulate: bool
+    roulette: float
+    hemisphere: bool
+    height: int
+    semantics: str
+
+    def with_(self, **changes) -> Config: ...
 
 NONE = 0
 NO_COS = 1
