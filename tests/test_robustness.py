@@ -130,6 +130,8 @@ CLI_CASES = [
     ("renderer", [S, "-l", "1e3"], "argument -l: must be an integer from 1"),
     ("renderer", [S, "-t", "100000"], "argument -t: must be an integer from 1 to 4096"),
     ("renderer", [S, "--rr", "nan"], "argument --rr: must be a number in [0, 1), got 'nan'"),
+    ("renderer", [S, "--mistake", "no_such_bug"], "unknown mistake 'no_such_bug' (--mistake "
+     "help lists them)"),
     ("renderer", [S, "-a", "99999999999999999999", "0.05"], "-a BATCH must be an integer"),
     ("renderer", [S, "-a", "32", "inf"], "-a TOL must be a number in [0, 1], got 'inf'"),
     ("renderer", [S, "-r", "0", "9"], "argument -r: must be an integer from 1"),
