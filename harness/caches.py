@@ -48,6 +48,11 @@ def calibration_dir(reference: Path) -> Path:
     return Path(reference) / "calibration"
 
 
+def bench_dir(root: Path = ROOT) -> Path:
+    """Benchmark records a report shows (harness.bench mistakes)."""
+    return Path(root) / "bench"
+
+
 def mistake_dir(reference: Path) -> Path:
     """The grader's renders of known mistakes (harness.grade.mistakes), beside the
     references they stand in for."""

@@ -67,6 +67,11 @@ SIZES = {
 }
 
 
+def default_json(root: Path = caches.ROOT) -> Path:
+    """Where the bench writes its record unless told otherwise, and the report reads it."""
+    return caches.bench_dir(root) / "mistakes.json"
+
+
 def scene_path(size: Size, name: str) -> Path:
     return (course_scenes_dir() if size.course else SCENES_DIR) / name
 
@@ -188,7 +193,9 @@ def main(argv: list[str]) -> int:
     p.add_argument("--mistakes", help="comma-separated names (default: every one)")
     p.add_argument("--cache-dir", type=Path, default=caches.REFERENCE,
                    help="the grader's reference cache")
-    p.add_argument("--json", help="also write the record as JSON here (the report reads it)")
+    p.add_argument("--json", type=Path, default=default_json(),
+                   help=f"write the record as JSON here [{default_json()}, where the report "
+                   "reads it]")
     args = p.parse_args(argv)
     size = SIZES[args.size or "quick"]
     names = args.mistakes.split(",") if args.mistakes else None
@@ -199,8 +206,7 @@ def main(argv: list[str]) -> int:
     record = run(size, trials=args.trials or size.trials, cache_dir=args.cache_dir,
                  truth=args.truth, names=names)
     print(table(record))
-    if args.json:
-        write_text(args.json, jsonio.dumps(record, indent=2) + "\n")
+    write_text(args.json, jsonio.dumps(record, indent=2) + "\n")
     return 0
 
 

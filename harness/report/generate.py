@@ -49,6 +49,7 @@ from harness.report.items import (
     scene_work,
     slugify,
 )
+from harness.report.mistakes import mistakes_item
 from harness.report.outputs import OutputCache
 from harness.report.stability import stability_summary
 from harness.report.text import duration
@@ -173,6 +174,7 @@ def run_scene(work: SceneWork, ctx: Context, display: str, position: int = 1) ->
         "normals": extras.get("normals"),
         "convergence": extras.get("convergence"),
         "course": extras.get("course"),
+        "mistakes": extras.get("mistakes"),
         "parts": part_views(ctx, work.slug, records),
     }
 
@@ -187,6 +189,13 @@ def select_configs(work: SceneWork, names: list[str] | None) -> SceneWork:
     planned = set(work.plan.names())
     items = [i for i in work.items if i.name in names or i.name not in planned]
     return SceneWork(work.run, work.slug, plan, items)
+
+
+def with_mistakes(ctx: Context, work: SceneWork) -> SceneWork:
+    """The scene's work with its "Known mistakes" item (harness.report.mistakes) added."""
+    item = mistakes_item(ctx, work.run, work.slug, work.plan)
+    return work if item is None else SceneWork(work.run, work.slug, work.plan,
+                                               [*work.items, item])
 
 
 def generate(paths: list[Path], preset: Preset, out: Path, *, cache: Path = caches.ROOT,
@@ -221,8 +230,8 @@ def generate(paths: list[Path], preset: Preset, out: Path, *, cache: Path = cach
         ctx = Context(tmp, preset, caches.reference_dir(cache),
                       RenderCache(caches.ours_dir(cache)), output_cache(cache), alpha)
         taken: set[str] = set()
-        works = [select_configs(scene_work(ctx, r, slugify(r.name, taken)), configs)
-                 for r in runs]
+        works = [with_mistakes(ctx, select_configs(scene_work(ctx, r, slugify(r.name, taken)),
+                                                   configs)) for r in runs]
         guess = estimate(works, ctx, bench=bench, stability=stability)
         lap("estimate")
         # the printed figure is for the whole run: what has passed, plus the model
