@@ -120,7 +120,8 @@ def no_pdf(scene: Scene, config: Config) -> bool:
 
     With light sampling an area light's sample adds f·L·cos θ without the
     A·cos θ_l/d² its pdf would bring (point and directional lights have pdf 1 and are
-    unchanged): a small light's direct light changes by orders of magnitude.  With -H each
+    unchanged): direct light changes by a large factor (×13 on the bundled
+    cornell_spheres, most of it clipped white in a PNG).  With -H each
     hemisphere sample lacks the 2π of its pdf: direct light 2π times too dark."""
     return _direct(config) and _area_like(scene)
 
@@ -243,9 +244,9 @@ def bvh_first_hit(scene: Scene, config: Config) -> bool:
 def no_shadow_eps(scene: Scene, config: Config) -> bool:
     """Shadow rays start at the surface (min_t = 0) instead of ε above it.
 
-    About half of them hit the surface they leave (its rounding error puts the origin on
-    either side), so direct light is roughly halved, in a fine per-sample noise: shadow
-    acne."""
+    Many of them hit the surface they leave (its rounding error puts the origin on either
+    side of it), so direct light loses much of its strength in a fine per-sample noise:
+    shadow acne (the bundled cornell_spheres at -m 1 comes out 80% darker)."""
     return _direct(config) and len(scene.lights) > 0
 
 
