@@ -34,7 +34,8 @@ class Candidate:
     judge: Callable[[], Any] | None = None  # () -> harness.grade.Grader
 
 
-MISTAKE_SPP = 4  # a mistake's expected image: our render at 4× the submission's spp
+MISTAKE_SPP = 2  # a mistake's expected image: our render at 2× the submission's spp (one
+# calibration's cost for eight candidates; its noise is part of the test)
 MISTAKE_SEED = 0x3157_0000  # far from the replicates' and the seeds people pick
 # "Clearly better than the runner-up": Σz² at least this much smaller, a Gaussian likelihood
 # ratio exp(Δ/2) of 100 or more in favour of the winner.
