@@ -1,4 +1,4 @@
-"""Benchmarks: `python -m harness.bench {bvh,render,executor,all} [ARGS…]`.
+"""Benchmarks: `python -m harness.bench {bvh,render,executor,mistakes,all} [ARGS…]`.
 
     python -m harness.bench bvh [SCENES…] [--json PATH]   BVH build and ray throughput
                                                            (harness.bench.bvh)
@@ -8,6 +8,9 @@
                                                            local worker processes
     python -m harness.bench calibration [--quick]          measured false-alarm rates and
                                                            power (harness.bench.calibration)
+    python -m harness.bench mistakes [--quick|--full|--tiny] does the grader name the
+                                                           homework's known mistakes
+                                                           (harness.bench.mistakes)
     python -m harness.bench all                            bvh and render, with defaults
 """
 
@@ -15,11 +18,12 @@ from __future__ import annotations
 
 import sys
 
-from harness.bench import bvh, calibration, executor, render
+from harness.bench import bvh, calibration, executor, mistakes, render
 from renderer.cli import run_cli
 from renderer.errors import UserError
 
-USAGE = ("usage: python -m harness.bench {bvh,render,executor,calibration,all} [ARGS...]  "
+USAGE = ("usage: python -m harness.bench {bvh,render,executor,calibration,mistakes,all} "
+         "[ARGS...]  "
          "(-h after one for help)")
 
 
@@ -43,7 +47,7 @@ def _executor(argv: list[str]) -> int:
 
 
 COMMANDS = {"bvh": _bvh, "render": _render, "executor": _executor,
-            "calibration": calibration.main, "all": _all}
+            "calibration": calibration.main, "mistakes": mistakes.main, "all": _all}
 
 
 def main(argv: list[str]) -> int:

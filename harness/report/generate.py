@@ -53,6 +53,7 @@ from harness.report.items import (
     scene_work,
     slugify,
 )
+from harness.report.mistakes import mistakes_item
 from harness.report.outputs import OutputCache
 from harness.report.properties import property_section
 from harness.report.stability import stability_summary
@@ -179,6 +180,7 @@ def run_scene(work: SceneWork, ctx: Context, display: str, position: int = 1) ->
         "convergence": extras.get("convergence"),
         "course": extras.get("course"),
         "spp_figure": extras.get("spp_figure"),
+        "mistakes": extras.get("mistakes"),
         "parts": part_views(ctx, work.slug, records),
     }
 
@@ -193,6 +195,13 @@ def select_configs(work: SceneWork, names: list[str] | None) -> SceneWork:
     planned = set(work.plan.names())
     items = [i for i in work.items if i.name in names or i.name not in planned]
     return SceneWork(work.run, work.slug, plan, items)
+
+
+def with_mistakes(ctx: Context, work: SceneWork) -> SceneWork:
+    """The scene's work with its "Known mistakes" item (harness.report.mistakes) added."""
+    item = mistakes_item(ctx, work.run, work.slug, work.plan)
+    return work if item is None else SceneWork(work.run, work.slug, work.plan,
+                                               [*work.items, item])
 
 
 def generate(paths: list[Path], preset: Preset, out: Path, *, cache: Path = caches.ROOT,
@@ -230,8 +239,8 @@ def generate(paths: list[Path], preset: Preset, out: Path, *, cache: Path = cach
                       RenderCache(caches.ours_dir(cache)), output_cache(cache), alpha)
         taken: set[str] = set()
         figure = figure_scene(runs, preset)
-        works = [select_configs(scene_work(ctx, r, slugify(r.name, taken), r is figure),
-                                configs) for r in runs]
+        works = [with_mistakes(ctx, select_configs(
+            scene_work(ctx, r, slugify(r.name, taken), r is figure), configs)) for r in runs]
         guess = estimate(works, ctx, bench=bench, stability=stability, properties=properties)
         lap("estimate")
         # the printed figure is for the whole run: what has passed, plus the model
