@@ -74,7 +74,7 @@ def calibration_section(folder: Path, source: Path = SOURCE) -> dict:
     """The section's tables and figures (written into `folder`), or a note when there is
     no calibration.json to read."""
     if not source.is_file():
-        return {"available": False, "source": str(source)}
+        return {"available": False, "source": str(source), "error": None}
     try:
         return {"available": True, "source": str(source),
                 **_section(json.loads(source.read_text()), folder)}
