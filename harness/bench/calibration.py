@@ -5,7 +5,7 @@ seeds that nothing was tuned on (TRIAL_SEED onwards: no test, gate, preset or bl
 uses them), and prints and writes (`calibration.json`) for each planned config:
 
 - **Gate false alarms.**  `trials` of our renders of the config at the gates' preset, each
-  judged by the gates' two-stage procedure (harness.pipeline.judge) against one fixed
+  judged by the gates' staged procedure (harness.pipeline.judge) against one fixed
   high-spp Mitsuba reference: the rate of `biased` at α = 0.01, 1e-3 and 1e-4 with its
   one-sided 95% Clopper–Pearson upper bound, split by sign (too dark / too bright), the
   `cannot tell` rate, and the first stage's block p-values (their histogram and the lower

@@ -12,7 +12,7 @@ temporary folder beside the target and renamed into place at the end, so an inte
 run leaves the previous report whole; both renderers' caches (harness.render_cache for
 ours, harness.mitsuba.reference for Mitsuba) make the next run pick up where it stopped.
 
-Verdicts: each config's two-stage Welch block test (harness.pipeline.judge: a rejection
+Verdicts: each config's staged Welch block test (harness.pipeline.judge: a rejection
 counts only when a render at more samples confirms it) runs at α_config = 1 − (1 − α)^(1/N)
 for the N configs of the report (Šidák), as the gates do, so a correct renderer shows a
 false "biased" anywhere in the whole report with probability at most α (the preset's α,
