@@ -571,7 +571,11 @@ def _write_sites(tree: ast.AST) -> list[tuple[int, str]]:
         if func == "open":
             mode = node.args[1] if len(node.args) > 1 else next(
                 (k.value for k in node.keywords if k.arg == "mode"), None)
-            if isinstance(mode, ast.Constant) and set(str(mode.value)) & set("wax+"):
+            target = node.args[0] if node.args else None
+            kernel = (isinstance(target, ast.Constant)  # a /proc control file, not an output
+                      and str(target.value).startswith("/proc/"))
+            if isinstance(mode, ast.Constant) and set(str(mode.value)) & set("wax+") \
+                    and not kernel:
                 bad.append((node.lineno, ast.unparse(node)))
         elif attr in ("write_text", "write_bytes"):
             if isinstance(node.func, ast.Name):

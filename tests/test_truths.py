@@ -57,7 +57,7 @@ def test_staff_render_is_the_course_truth_and_not_physics(case, tmp_path, capsys
     png, path = STAFF / name, CS184_DIR / scene
     if not (png.is_file() and path.is_file()):
         pytest.skip(f"the staff render {png} or its scene {path} is not here")
-    rc, (row,), line = _grade(tmp_path, capsys, [png], path, flags, cache)
+    rc, (row,), line = _grade(tmp_path, capsys, [png], path, flags, cache, "--k", "8")
     course, physical = row["grades"]["course"]["grade"], row["grades"]["physical"]["grade"]
     assert course["verdict"] == "consistent", course["summary"]
     assert physical["verdict"] == "biased", physical["summary"]
