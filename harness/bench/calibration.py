@@ -92,7 +92,7 @@ class Size:
 
 
 SIZES = {
-    "quick": Size(60, 20, ("direct_light", "direct_hemisphere", "depth_2"), 8, 6),
+    "quick": Size(40, 8, ("direct_light", "direct_hemisphere", "depth_2"), 8, 6),
     "full": Size(200, 50, None, 8, 25),
 }
 
