@@ -7,6 +7,11 @@ means over its standard error, with Welch–Satterthwaite degrees of freedom.  T
 the average of independent pixel means, so its variance is the sum of the pixels' variances of
 the mean over P² (see harness.stats for why this, and not the pooled sample variance).
 
+A rejection by a block whose mean is too skewed for the t-test (`block_skewness`,
+SKEW_MAX) is no evidence of bias; harness.pipeline.judge re-tests rejections at more
+samples (`Comparison.confirmation`), and the verdict says `cannot tell` where no stage can
+decide.
+
 An adaptively sampled render (`stopped=True`) is tested on its sums, not its pixel means:
 Wald's identity makes the count-weighted difference exactly unbiased under any stopping
 rule (see `stopped_difference`); its image still carries the rule's own bias, which the
@@ -228,9 +233,9 @@ class Comparison:
     stopped: bool = False  # pixels weighted by their sample counts (see welch_blocks)
     spp: int = 0           # the test render's largest sample count
     skewness: np.ndarray | None = field(default=None, repr=False)  # block_skewness
-    # The second stage of harness.pipeline.judge, when this (first) test rejected: the same
-    # comparison at more samples under fresh seeds; or, where that was beyond the budget,
-    # the spp it would have needed.
+    # The next stage of harness.pipeline.judge, when this test rejected: the same
+    # comparison at more samples under fresh seeds; or, where that stage was beyond the
+    # sample budget, the spp it would have needed (over_budget).
     confirmation: Comparison | None = None
     over_budget: int | None = None
 
