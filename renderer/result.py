@@ -62,6 +62,17 @@ class RenderResult:
         """Variance of the pixel mean: sample variance / n."""
         return self.sample_variance / np.maximum(self.count, 1)[..., None]
 
+    def scaled(self, factor: float | np.ndarray) -> RenderResult:
+        """Every sample multiplied by factor (a number, or one per pixel (H,W)), with the
+        luminance moments scaled too: a render with a known bias, recorded exactly as a
+        renderer with that bias would record it (the tests' and benchmarks' injections)."""
+        f = np.broadcast_to(np.asarray(factor, dtype=np.float64), self.shape)
+        extra = dict(self.extra)
+        if LUMINANCE_MOMENTS in extra:
+            extra[LUMINANCE_MOMENTS] = extra[LUMINANCE_MOMENTS] * np.stack([f**2, f**3], -1)
+        return RenderResult(self.sum * f[..., None], self.sum_sq * (f * f)[..., None],
+                            self.count.copy(), dict(self.stats), extra)
+
     @classmethod
     def from_moments(cls, m1: np.ndarray, m2: np.ndarray, spp: int, stats: dict | None = None
                      ) -> RenderResult:

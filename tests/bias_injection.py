@@ -13,19 +13,14 @@ import numpy as np
 from renderer.accel import Accel, trace_rays
 from renderer.camera import Camera, place
 from renderer.config import Config
-from renderer.result import LUMINANCE_MOMENTS, RenderResult
+from renderer.result import RenderResult
 from renderer.scene import LIGHT_AREA, MAT_DIFFUSE, Scene
 
 
 def scaled(result: RenderResult, k: float, where: np.ndarray | None = None) -> RenderResult:
     """Every sample multiplied by k (only in pixels `where`, if given), its luminance
     moments too, so the tests' skewness rule sees the scaled render as it would a real one."""
-    f = np.where(where, k, 1.0) if where is not None else np.full(result.shape, float(k))
-    extra = dict(result.extra)
-    if LUMINANCE_MOMENTS in extra:
-        extra[LUMINANCE_MOMENTS] = extra[LUMINANCE_MOMENTS] * np.stack([f**2, f**3], axis=-1)
-    return RenderResult(result.sum * f[..., None], result.sum_sq * (f * f)[..., None],
-                        result.count.copy(), dict(result.stats), extra)
+    return result.scaled(k if where is None else np.where(where, k, 1.0))
 
 
 def direct_without_cosine(scene: Scene, config: Config, accel: Accel,

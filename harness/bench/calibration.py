@@ -63,7 +63,7 @@ from renderer.config import Config
 from renderer.errors import UserError, printable
 from renderer.fsutil import write_text
 from renderer.imageio import encode_cs184
-from renderer.result import LUMINANCE_MOMENTS, RenderResult
+from renderer.result import RenderResult
 from scenes.make_scenes import bundled_scenes, course_scenes_dir
 
 FORMAT = 1
@@ -125,14 +125,8 @@ def procedure(chain: list[Comparison], alpha: float) -> str:
 
 
 def transport_scaled(result: RenderResult, keep: np.ndarray, factor: float) -> RenderResult:
-    """Every sample of the pixels outside `keep` (those that see an emitter) times factor,
-    the luminance moments with them."""
-    f = np.where(keep, 1.0, factor)
-    extra = dict(result.extra)
-    if LUMINANCE_MOMENTS in extra:
-        extra[LUMINANCE_MOMENTS] = extra[LUMINANCE_MOMENTS] * np.stack([f**2, f**3], -1)
-    return RenderResult(result.sum * f[..., None], result.sum_sq * (f * f)[..., None],
-                        result.count, dict(result.stats), extra)
+    """Every sample of the pixels outside `keep` (those that see an emitter) times factor."""
+    return result.scaled(np.where(keep, 1.0, factor))
 
 
 def _sees_a_light(run: SceneRun, config: Config, ref_cache: Path) -> np.ndarray:
