@@ -32,11 +32,19 @@ Russian roulette here has the fixed termination probability of Config.roulette (
 homework write-ups use 0.35).  The staff solution (libpt31.so, at_least_one_bounce_radiance)
 continues with probability clamp(10·Y(f), 0, 1) of the sampled BSDF value f instead, always
 on, divided out, and never on the first bounce when max depth > 1; the course semantics
-runs that rule (`staff_roulette`), so its noise is the staff binary's.  Both are unbiased.
+runs that rule (`_survival`), so its noise is the staff binary's.  Both are unbiased.
+
+Two estimators, one walk: `path_radiance` follows a camera ray for the physical and the
+course estimator at once when asked (renderer.render.render_joint).  The semantics change
+what a sample weighs, never where it goes, so each keeps its own throughput and its own
+roulette, and the walk goes on while either is alive; either one computed alone gets the
+same numbers bit for bit.
 
 Random numbers: rand01(seed, pixel, sample, dim), evaluated as `draw(stream, dim)`, with
 dim 0, 1 the position in the pixel and dims from 2 up drawn in a fixed order along the
-path, so the image does not depend on threads.
+path: at each vertex the direct-light samples (a fixed count), then three for the BSDF
+sample and one for the roulette, kept whether or not a rule draws it.  So the image does
+not depend on threads, and the two semantics read the same number at each step.
 """
 
 from __future__ import annotations
@@ -63,7 +71,7 @@ from renderer.lights import (
     L_RAD,
     hit_area_light,
     is_delta_light,
-    sample_light,
+    sample_light_pair,
 )
 from renderer.mistakes import (
     BVH_FIRST_HIT,
@@ -175,46 +183,67 @@ def emitted(acc, mt, lt, prim, light, b1, b2, px, py, pz, dx, dy, dz):
     return 0.0, 0.0, 0.0
 
 
+@njit(cache=True, inline="always")
+def _black(r, g, b) -> bool:
+    return r == 0.0 and g == 0.0 and b == 0.0
+
+
 @njit(cache=True)
-def direct_importance(acc, has_prims, mt, lt, area_idx, ns_area, eps, m,
+def direct_importance(acc, has_prims, mt, lt, lt1, alive, area_idx, ns_area, eps, m,
                       px, py, pz, tx, ty, tz, bx, by, bz, nx, ny, nz,
                       wox, woy, woz, stream, dim, mistake):
     """`estimate_direct_lighting_importance`: ns_area samples of every non-delta light,
     one of every delta light, each weighted f·L·cos θ/pdf and kept if its shadow ray
-    (tmin = eps, tmax = dist − eps) is clear.  Returns (r, g, b, shadow_rays, dim).
+    (tmin = eps, tmax = dist − eps) is clear.  Estimator 0 reads the lights' formulas from
+    lt, estimator 1 from lt1 (the other semantics), each where `alive` has its bit: both
+    share every sample and shadow ray, since the semantics change a sample's pdf, never
+    its direction or radiance (renderer.lights.sample_light_pair).
+    Returns (r0, g0, b0, r1, g1, b1, shadow_rays, dim).
 
     The samples of a light go in groups of four: four are drawn, then their shadow rays
     are traced together (`occluded`), then the unoccluded ones are added in sample order,
     so the sums are those of one sample at a time, bit for bit.  mistake: the code of a
     renderer.mistakes entry switched on (0 = none)."""
-    lr = lg = lb = 0.0
+    l0r = l0g = l0b = l1r = l1g = l1b = 0.0
     t0 = 0.0 if mistake == NO_SHADOW_EPS else eps
     shadow = 0
-    # per sample of a group: direction, tmax, contribution if unoccluded
-    wxs, wys, wzs, tms, crs, cgs, cbs = carray(stack_array(np.float64, 28), (7, 4))
+    # per sample of a group: direction, tmax, each estimator's contribution if unoccluded
+    wxs, wys, wzs, tms, c0r, c0g, c0b, c1r, c1g, c1b = carray(stack_array(np.float64, 40),
+                                                              (10, 4))
     wxs[:], wys[:], wzs[:], tms[:] = 0.0, 0.0, 0.0, 0.0
     for i in range(lt.shape[0]):
         ns = 1 if is_delta_light(int(lt[i, 0])) else ns_area
-        sr = sg = sb = 0.0
+        s0r = s0g = s0b = s1r = s1g = s1b = 0.0
         for first in range(0, ns, 4):
-            live = 0
+            live0 = live1 = 0
             for r in range(min(4, ns - first)):
                 u1 = draw(stream, dim)
                 u2 = draw(stream, dim + 1)
                 dim += 2
-                wx, wy, wz, dist, pdf, er, eg, eb = sample_light(lt, i, px, py, pz, u1, u2)
-                if pdf <= 0.0 or (er == 0.0 and eg == 0.0 and eb == 0.0):
+                wx, wy, wz, dist, pdf, pdf1, er, eg, eb = sample_light_pair(
+                    lt, lt1, i, px, py, pz, u1, u2)
+                if _black(er, eg, eb):
+                    continue
+                ok0 = (alive & 1) != 0 and pdf > 0.0
+                ok1 = (alive & 2) != 0 and pdf1 > 0.0
+                if not (ok0 or ok1):
                     continue
                 wix, wiy, wiz = to_local(wx, wy, wz, tx, ty, tz, bx, by, bz, nx, ny, nz)
                 if wiz <= 0.0:
                     continue
                 fr, fg, fb = bsdf_f(mt, m, wox, woy, woz, wix, wiy, wiz)
-                if fr == 0.0 and fg == 0.0 and fb == 0.0:
+                if _black(fr, fg, fb):
                     continue
-                s = _weight(wiz, pdf, mistake, False)
-                live |= 1 << r
+                if ok0:
+                    s = _weight(wiz, pdf, mistake, False)
+                    live0 |= 1 << r
+                    c0r[r], c0g[r], c0b[r] = fr * er * s, fg * eg * s, fb * eb * s
+                if ok1:
+                    s = _weight(wiz, pdf1, mistake, False)
+                    live1 |= 1 << r
+                    c1r[r], c1g[r], c1b[r] = fr * er * s, fg * eg * s, fb * eb * s
                 wxs[r], wys[r], wzs[r], tms[r] = wx, wy, wz, dist - eps
-                crs[r], cgs[r], cbs[r] = fr * er * s, fg * eg * s, fb * eb * s
+            live = live0 | live1
             if live == 0:
                 continue
             blocked = occluded(acc, has_prims, lt, area_idx, px, py, pz,
@@ -226,17 +255,22 @@ def direct_importance(acc, has_prims, mt, lt, area_idx, ns_area, eps, m,
                 if live >> r & 1:
                     shadow += 1
                     if not blocked >> r & 1:
-                        sr += crs[r]
-                        sg += cgs[r]
-                        sb += cbs[r]
+                        if live0 >> r & 1:
+                            s0r += c0r[r]
+                            s0g += c0g[r]
+                            s0b += c0b[r]
+                        if live1 >> r & 1:
+                            s1r += c1r[r]
+                            s1g += c1g[r]
+                            s1b += c1b[r]
         if mistake == NO_NS_AREA:
             ns = 1
-        lr += sr / ns
-        lg += sg / ns
-        lb += sb / ns
+        l0r, l0g, l0b = l0r + s0r / ns, l0g + s0g / ns, l0b + s0b / ns
+        l1r, l1g, l1b = l1r + s1r / ns, l1g + s1g / ns, l1b + s1b / ns
     if mistake == DIVIDE_BY_LIGHTS:
-        lr, lg, lb = lr / lt.shape[0], lg / lt.shape[0], lb / lt.shape[0]
-    return lr, lg, lb, shadow, dim
+        k = lt.shape[0]
+        l0r, l0g, l0b, l1r, l1g, l1b = l0r / k, l0g / k, l0b / k, l1r / k, l1g / k, l1b / k
+    return l0r, l0g, l0b, l1r, l1g, l1b, shadow, dim
 
 
 @njit(cache=True, inline="always")
@@ -253,14 +287,15 @@ def _weight(cos, pdf, mistake, uniform):
 
 
 @njit(cache=True)
-def direct_hemisphere(acc, has_prims, mt, lt, area_idx, ns_area, eps, m,
+def direct_hemisphere(acc, has_prims, mt, lt, mt1, lt1, alive, area_idx, ns_area, eps, m,
                       px, py, pz, tx, ty, tz, bx, by, bz, nx, ny, nz,
                       wox, woy, woz, stream, dim, mistake):
     """`estimate_direct_lighting_hemisphere`: lights × ns_area uniform hemisphere rays
-    (the homework's count), each adding the emission it hits times f·cos θ/(1/2π).
-    Returns (r, g, b, rays, dim)."""
+    (the homework's count), each adding the emission it hits times f·cos θ/(1/2π), that
+    emission as (mt, lt) say for estimator 0 and as (mt1, lt1) for estimator 1, each where
+    `alive` has its bit.  Returns (r0, g0, b0, r1, g1, b1, rays, dim)."""
     n = lt.shape[0] * ns_area
-    lr = lg = lb = 0.0
+    l0r = l0g = l0b = l1r = l1g = l1b = 0.0
     for _ in range(n):
         u1 = draw(stream, dim)
         u2 = draw(stream, dim + 1)
@@ -272,41 +307,79 @@ def direct_hemisphere(acc, has_prims, mt, lt, area_idx, ns_area, eps, m,
                                        mistake)
         if prim < 0 and light < 0:
             continue
-        er, eg, eb = emitted(acc, mt, lt, prim, light, b1, b2, px + t * wx, py + t * wy,
-                             pz + t * wz, wx, wy, wz)
-        if er == 0.0 and eg == 0.0 and eb == 0.0:
+        hx, hy, hz = px + t * wx, py + t * wy, pz + t * wz
+        e0r = e0g = e0b = e1r = e1g = e1b = 0.0
+        if alive & 1:
+            e0r, e0g, e0b = emitted(acc, mt, lt, prim, light, b1, b2, hx, hy, hz, wx, wy, wz)
+        if alive & 2:
+            e1r, e1g, e1b = emitted(acc, mt1, lt1, prim, light, b1, b2, hx, hy, hz,
+                                    wx, wy, wz)
+        if _black(e0r, e0g, e0b) and _black(e1r, e1g, e1b):
             continue
         fr, fg, fb = bsdf_f(mt, m, wox, woy, woz, wix, wiy, wiz)
         s = _weight(wiz, INV_2PI, mistake, True)
-        lr += fr * er * s
-        lg += fg * eg * s
-        lb += fb * eb * s
+        if not _black(e0r, e0g, e0b):
+            l0r, l0g, l0b = l0r + fr * e0r * s, l0g + fg * e0g * s, l0b + fb * e0b * s
+        if not _black(e1r, e1g, e1b):
+            l1r, l1g, l1b = l1r + fr * e1r * s, l1g + fg * e1g * s, l1b + fb * e1b * s
     d = lt.shape[0] if mistake == NO_NS_AREA else n
     if d > 0:
-        lr, lg, lb = lr / d, lg / d, lb / d
-    return lr, lg, lb, n, dim
+        l0r, l0g, l0b, l1r, l1g, l1b = l0r / d, l0g / d, l0b / d, l1r / d, l1g / d, l1b / d
+    return l0r, l0g, l0b, l1r, l1g, l1b, n, dim
+
+
+@njit(cache=True, inline="always")
+def _survival(fr, fg, fb, w, stream, dim, j, max_depth, roulette, staff, mistake):
+    """The weight |cos θ|/pdf `w` of a BSDF sample after Russian roulette, 0 where the
+    path ends.  staff: the staff solution's rule (the course semantics): continue with
+    p = clamp(10·Y(f), 0, 1) of the sampled BSDF value f, w /= p, at every bounce but the
+    first when max_depth > 1; else the fixed termination probability `roulette` from the
+    second bounce on.  The roulette's number is draw(stream, dim), one dimension kept for
+    it at every vertex whether or not a rule uses it, so that the two semantics follow a
+    path with the same numbers (render_joint)."""
+    if staff:
+        if j == 1 and max_depth > 1:
+            return w
+        p = min(max(10.0 * (0.2126 * fr + 0.7152 * fg + 0.0722 * fb), 0.0), 1.0)
+        if draw(stream, dim) >= p:
+            return 0.0
+        return w if mistake == RR_NOT_DIVIDED else w / p
+    if j >= 2 and roulette > 0.0:
+        if draw(stream, dim) < roulette:
+            return 0.0
+        return w if mistake == RR_NOT_DIVIDED else w / (1.0 - roulette)
+    return w
 
 
 @njit(cache=True)
-def path_radiance(acc, has_prims, mt, lt, area_idx, max_depth, accumulate, roulette,
-                  hemisphere, ns_area, eps, stream, ox, oy, oz, dx, dy, dz, tmin, tmax,
-                  staff_roulette=False, mistake=0):
-    """Radiance along one camera ray: (r, g, b, shadow_rays, bounce_rays).
+def path_radiance(acc, has_prims, mt, lt, mt1, lt1, alive, staff, area_idx, max_depth,
+                  accumulate, roulette, hemisphere, ns_area, eps, stream, ox, oy, oz,
+                  dx, dy, dz, tmin, tmax, mistake=0):
+    """Radiance along one camera ray for up to two estimators that share the path:
+    (r0, g0, b0, r1, g1, b1, shadow_rays, bounce_rays).
 
-    staff_roulette: the staff solution's Russian roulette (the course semantics) instead
-    of the fixed `roulette`: continue with p = clamp(10·Y(f), 0, 1) of the sampled BSDF
-    value f, β /= p, at every bounce but the first when max_depth > 1.
+    Estimator 0 reads the material and light tables (mt, lt), estimator 1 (mt1, lt1); bit
+    e of `alive` says whether estimator e is computed, bit e of `staff` whether it runs
+    the staff solution's roulette (`_survival`).  The two semantics weight a path's
+    samples differently but choose the same directions from the same numbers, so one walk
+    serves both: each keeps its own throughput and stops where its roulette or a zero
+    throughput ends it, and the walk goes on while either is alive.  An estimator
+    computed alone gets what it would get beside the other, bit for bit.
     mistake: the code of a renderer.mistakes entry switched on (0 = none)."""
     t, prim, b1, b2, light = trace(acc, has_prims, lt, area_idx, ox, oy, oz, dx, dy, dz,
                                    tmin, tmax, mistake)
     if prim < 0 and light < 0:
-        return 0.0, 0.0, 0.0, 0, 0
-    lr = lg = lb = 0.0
+        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0, 0
+    l0r = l0g = l0b = l1r = l1g = l1b = 0.0
     if (accumulate or max_depth == 0) and mistake != NO_ZERO_BOUNCE:
-        lr, lg, lb = emitted(acc, mt, lt, prim, light, b1, b2, ox + t * dx, oy + t * dy,
-                             oz + t * dz, dx, dy, dz)
+        hx, hy, hz = ox + t * dx, oy + t * dy, oz + t * dz
+        if alive & 1:
+            l0r, l0g, l0b = emitted(acc, mt, lt, prim, light, b1, b2, hx, hy, hz, dx, dy, dz)
+        if alive & 2:
+            l1r, l1g, l1b = emitted(acc, mt1, lt1, prim, light, b1, b2, hx, hy, hz,
+                                    dx, dy, dz)
     shadow = bounce = 0
-    br = bg = bb = 1.0
+    t0r = t0g = t0b = t1r = t1g = t1b = 1.0  # each estimator's throughput β
     dim = 2
     j = 1
     while j <= max_depth and light < 0:
@@ -322,48 +395,43 @@ def path_radiance(acc, has_prims, mt, lt, area_idx, max_depth, accumulate, roule
         keep = accumulate or j == max_depth
         if not delta and keep:
             if hemisphere:
-                er, eg, eb, n, dim = direct_hemisphere(
-                    acc, has_prims, mt, lt, area_idx, ns_area, eps, m, px, py, pz,
-                    tx, ty, tz, bx, by, bz, nx, ny, nz, wox, woy, woz,
+                e0r, e0g, e0b, e1r, e1g, e1b, n, dim = direct_hemisphere(
+                    acc, has_prims, mt, lt, mt1, lt1, alive, area_idx, ns_area, eps, m,
+                    px, py, pz, tx, ty, tz, bx, by, bz, nx, ny, nz, wox, woy, woz,
                     stream, dim, mistake)
             else:
-                er, eg, eb, n, dim = direct_importance(
-                    acc, has_prims, mt, lt, area_idx, ns_area, eps, m, px, py, pz,
-                    tx, ty, tz, bx, by, bz, nx, ny, nz, wox, woy, woz,
+                e0r, e0g, e0b, e1r, e1g, e1b, n, dim = direct_importance(
+                    acc, has_prims, mt, lt, lt1, alive, area_idx, ns_area, eps, m,
+                    px, py, pz, tx, ty, tz, bx, by, bz, nx, ny, nz, wox, woy, woz,
                     stream, dim, mistake)
             shadow += n
-            lr += br * er
-            lg += bg * eg
-            lb += bb * eb
+            l0r, l0g, l0b = l0r + t0r * e0r, l0g + t0g * e0g, l0b + t0b * e0b
+            l1r, l1g, l1b = l1r + t1r * e1r, l1g + t1g * e1g, l1b + t1b * e1b
         if j == max_depth and not delta:
             break
-        if j >= 2 and roulette > 0.0 and not staff_roulette:
-            u = draw(stream, dim)
-            dim += 1
-            if u < roulette:
-                break
-            if mistake != RR_NOT_DIVIDED:
-                q = 1.0 / (1.0 - roulette)
-                br, bg, bb = br * q, bg * q, bb * q
         u1 = draw(stream, dim)
         u2 = draw(stream, dim + 1)
         u3 = draw(stream, dim + 2)
-        dim += 3
         wix, wiy, wiz, pdf, fr, fg, fb = bsdf_sample(mt, m, wox, woy, woz, u1, u2, u3)
         if pdf <= 0.0:
             break
         w = abs(wiz) / pdf
-        if staff_roulette and not (j == 1 and max_depth > 1):
-            p = min(max(10.0 * (0.2126 * fr + 0.7152 * fg + 0.0722 * fb), 0.0), 1.0)
-            u = draw(stream, dim)
-            dim += 1
-            if u >= p:
-                break
-            if mistake != RR_NOT_DIVIDED:
-                w /= p
-        br, bg, bb = br * fr * w, bg * fg * w, bb * fb * w
-        if br == 0.0 and bg == 0.0 and bb == 0.0:
+        if alive & 1:
+            s = _survival(fr, fg, fb, w, stream, dim + 3, j, max_depth, roulette,
+                          staff & 1, mistake)
+            t0r, t0g, t0b = t0r * fr * s, t0g * fg * s, t0b * fb * s
+            if _black(t0r, t0g, t0b):
+                alive &= ~1
+        if alive & 2:
+            _, _, _, _, fr, fg, fb = bsdf_sample(mt1, m, wox, woy, woz, u1, u2, u3)
+            s = _survival(fr, fg, fb, w, stream, dim + 3, j, max_depth, roulette,
+                          staff & 2, mistake)
+            t1r, t1g, t1b = t1r * fr * s, t1g * fg * s, t1b * fb * s
+            if _black(t1r, t1g, t1b):
+                alive &= ~2
+        if alive == 0:
             break
+        dim += 4
         dx, dy, dz = to_world(wix, wiy, wiz, tx, ty, tz, bx, by, bz, nx, ny, nz)
         ox, oy, oz = px, py, pz
         bounce += 1
@@ -372,13 +440,16 @@ def path_radiance(acc, has_prims, mt, lt, area_idx, max_depth, accumulate, roule
         if prim < 0 and light < 0:
             break
         if (delta or mistake == DOUBLE_EMISSION) and keep:
-            er, eg, eb = emitted(acc, mt, lt, prim, light, b1, b2, ox + t * dx, oy + t * dy,
-                                 oz + t * dz, dx, dy, dz)
-            lr += br * er
-            lg += bg * eg
-            lb += bb * eb
+            hx, hy, hz = ox + t * dx, oy + t * dy, oz + t * dz
+            if alive & 1:
+                er, eg, eb = emitted(acc, mt, lt, prim, light, b1, b2, hx, hy, hz, dx, dy, dz)
+                l0r, l0g, l0b = l0r + t0r * er, l0g + t0g * eg, l0b + t0b * eb
+            if alive & 2:
+                er, eg, eb = emitted(acc, mt1, lt1, prim, light, b1, b2, hx, hy, hz,
+                                     dx, dy, dz)
+                l1r, l1g, l1b = l1r + t1r * er, l1g + t1g * eg, l1b + t1b * eb
         j += 1
-    return lr, lg, lb, shadow, bounce
+    return l0r, l0g, l0b, l1r, l1g, l1b, shadow, bounce
 
 
 @njit(cache=True)

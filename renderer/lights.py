@@ -93,9 +93,19 @@ def is_delta_light(kind: int) -> bool:
     return kind in (LIGHT_POINT, LIGHT_DIRECTIONAL)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def sample_light(lt, i, px, py, pz, u1, u2):
     """(wix, wiy, wiz, dist, pdf, Lr, Lg, Lb) for light i seen from p; pdf 0: no light."""
+    wx, wy, wz, dist, pdf, _, er, eg, eb = sample_light_pair(lt, lt, i, px, py, pz, u1, u2)
+    return wx, wy, wz, dist, pdf, er, eg, eb
+
+
+@njit(cache=True)
+def sample_light_pair(lt, lt1, i, px, py, pz, u1, u2):
+    """`sample_light` under two tables at once: (wix, wiy, wiz, dist, pdf, pdf1, Lr, Lg,
+    Lb), pdf1 the density under lt1 (the other semantics).  The semantics change an area
+    light's pdf, never the sampled direction or the radiance it returns, and pdf1 is
+    computed exactly as lt1's own `sample_light` computes it (bit for bit)."""
     kind = int(lt[i, L_KIND])
     if kind == LIGHT_AREA:
         sx, sy = u1 - 0.5, u2 - 0.5
@@ -105,30 +115,32 @@ def sample_light(lt, i, px, py, pz, u1, u2):
         d2 = dx * dx + dy * dy + dz * dz
         dist = math.sqrt(d2)
         if dist == 0.0:
-            return 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0
+            return 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
         inv = 1.0 / dist
         wx, wy, wz = dx * inv, dy * inv, dz * inv
         cos_l = wx * lt[i, L_N] + wy * lt[i, L_N + 1] + wz * lt[i, L_N + 2]
         if cos_l >= 0.0:  # p is behind the light (or in its plane)
-            return wx, wy, wz, dist, 0.0, 0.0, 0.0, 0.0
+            return wx, wy, wz, dist, 0.0, 0.0, 0.0, 0.0, 0.0
         pdf = (d2 if lt[i, L_PDF_D] == 2.0 else dist) / (lt[i, L_AREA] * -cos_l)
-        return wx, wy, wz, dist, pdf, lt[i, L_RAD], lt[i, L_RAD + 1], lt[i, L_RAD + 2]
+        pdf1 = (d2 if lt1[i, L_PDF_D] == 2.0 else dist) / (lt1[i, L_AREA] * -cos_l)
+        return (wx, wy, wz, dist, pdf, pdf1,
+                lt[i, L_RAD], lt[i, L_RAD + 1], lt[i, L_RAD + 2])
     if kind == LIGHT_POINT:
         dx, dy, dz = lt[i, L_POS] - px, lt[i, L_POS + 1] - py, lt[i, L_POS + 2] - pz
         dist = math.sqrt(dx * dx + dy * dy + dz * dz)
         if dist == 0.0:
-            return 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0
+            return 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
         inv = 1.0 / dist
-        return (dx * inv, dy * inv, dz * inv, dist, 1.0,
+        return (dx * inv, dy * inv, dz * inv, dist, 1.0, 1.0,
                 lt[i, L_RAD], lt[i, L_RAD + 1], lt[i, L_RAD + 2])
     if kind == LIGHT_DIRECTIONAL:
-        return (-lt[i, L_DIR], -lt[i, L_DIR + 1], -lt[i, L_DIR + 2], math.inf, 1.0,
+        return (-lt[i, L_DIR], -lt[i, L_DIR + 1], -lt[i, L_DIR + 2], math.inf, 1.0, 1.0,
                 lt[i, L_RAD], lt[i, L_RAD + 1], lt[i, L_RAD + 2])
     if kind == LIGHT_HEMISPHERE:
         x, y, z = uniform_hemisphere(u1, u2)
-        return (x, z, -y, math.inf, INV_2PI,
+        return (x, z, -y, math.inf, INV_2PI, INV_2PI,
                 lt[i, L_RAD], lt[i, L_RAD + 1], lt[i, L_RAD + 2])
-    return 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    return 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
 
 
 @njit(cache=True)

@@ -14,6 +14,10 @@ with its default batch of 32.)
 
 A sample that comes out NaN or infinite is dropped (not counted in the pixel) and
 counted in stats["nan_count"], so it can never reach the image.
+
+`render_joint(scene, configs)` renders configs that differ only in semantics and adaptive
+sampling from one set of paths, each result bit for bit its config's render alone: what
+lets the grader calibrate against both truths for about the price of one.
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ from __future__ import annotations
 import math
 import threading
 import time
+from collections.abc import Sequence
 
 import numba
 import numpy as np
@@ -40,7 +45,7 @@ from renderer.raygen import camera_array, camera_ray
 from renderer.result import LUMINANCE_MOMENTS, RenderResult
 from renderer.sampling import luminance
 from renderer.scene import LIGHT_AREA, Scene
-from renderer.semantics import COURSE
+from renderer.semantics import COURSE, PHYSICAL
 
 EPS_REL = 1e-6  # ray-offset ε as a fraction of the scene's size (bounce and shadow rays)
 CHUNK = 16  # pixels per dynamically scheduled work item (one launch covers the image)
@@ -60,31 +65,44 @@ def _flag_set(typingctx, flag):
 
 
 @njit(cache=True, parallel=True, nogil=True)
-def _render_pixels(acc, has_prims, mt, lt, area_idx, cam, width, npix,
-                   spp, batch, tol, max_depth, accumulate, roulette, hemisphere, ns_area,
-                   eps, seed, normals, course, mistake, out_sum, out_sq, out_ymom, out_count,
-                   out_stats,
-                   stop):
-    """Render pixels 0 … npix−1 (row-major, top row first) into the output arrays.
+def _render_pixels(acc, has_prims, mt, lt, mt1, lt1, area_idx, cam, width, npix,
+                   spp, members, tols, max_depth, accumulate, roulette, hemisphere, ns_area,
+                   eps, seed, normals, staff, mistake, out_sum, out_sq, out_ymom, out_count,
+                   out_stats, stop):
+    """Render pixels 0 … npix−1 (row-major, top row first) of every member config into
+    out_*[member] (see `render_joint`).
+
+    members: a row per config, (estimator, batch, course): which of path_radiance's two
+    estimators it takes (0: tables mt, lt; 1: mt1, lt1), its adaptive batch (0: fixed
+    spp) with tolerance tols[row], and whether it follows the staff's stopping rule
+    (`_checks`, and a stop keeping n samples' sum over n − 1).  staff: the estimators
+    that run the staff's roulette (bit e for estimator e).  A pixel's samples go on while
+    a member takes them; a member's sums are exactly those of its config rendered alone.
 
     out_ymom: each pixel's Σ Y² and Σ Y³ of its samples' luminance, from which the tests
     estimate how skewed a block mean is (harness.compare.block_skewness).
-
-    course: the staff solution's roulette and stopping rule (`_checks` says when it tests).
     stop: renderer.cli.stop_flag(); once it is set every pixel stops at its next sample,
     so a stop signal ends the launch within a sample's time (the result is thrown away).
     mistake: the code of a renderer.mistakes entry switched on (0 = none)."""
     tmin, tmax = cam[-2], cam[-1]
     height = npix // width
+    nm = members.shape[0]
     for pix in prange(npix):
         row, col = pix // width, pix % width
         if mistake == FLIPPED:
             row = height - 1 - row
-        sr = sg = sb = qr = qg = qb = 0.0
-        s1 = s2 = s3 = 0.0
-        n = shadow = bounce = bad = 0
+        sums = np.zeros((nm, 9))  # per member: Σ of r, g, b, r², g², b², Y, Y², Y³
+        n = np.zeros(nm, np.int64)
+        sampling = np.ones(nm, np.bool_)
+        traced = shadow = bounce = bad = 0
         for s in range(spp):
             if _flag_set(stop):
+                break
+            alive = 0
+            for k in range(nm):
+                if sampling[k]:
+                    alive |= 1 << members[k, 0]
+            if alive == 0:
                 break
             stream = sample_stream(seed, pix, s)
             if spp == 1 or mistake == NO_JITTER:
@@ -93,42 +111,57 @@ def _render_pixels(acc, has_prims, mt, lt, area_idx, cam, width, npix,
                 u, v = draw(stream, 0), draw(stream, 1)
             ox, oy, oz, dx, dy, dz = camera_ray(cam, row, col, u, v)
             if normals:
-                r, g, b = normal_color(acc, has_prims, lt, area_idx, ox, oy, oz, dx, dy, dz,
-                                       tmin, tmax, mistake)
+                r0, g0, b0 = normal_color(acc, has_prims, lt, area_idx, ox, oy, oz,
+                                          dx, dy, dz, tmin, tmax, mistake)
+                r1, g1, b1 = r0, g0, b0
             else:
-                r, g, b, ns, nb = path_radiance(
-                    acc, has_prims, mt, lt, area_idx, max_depth, accumulate, roulette,
-                    hemisphere, ns_area, eps, stream, ox, oy, oz, dx, dy, dz, tmin, tmax,
-                    course, mistake)
+                r0, g0, b0, r1, g1, b1, ns, nb = path_radiance(
+                    acc, has_prims, mt, lt, mt1, lt1, alive, staff, area_idx, max_depth,
+                    accumulate, roulette, hemisphere, ns_area, eps, stream,
+                    ox, oy, oz, dx, dy, dz, tmin, tmax, mistake)
                 shadow += ns
                 bounce += nb
-            if not (math.isfinite(r) and math.isfinite(g) and math.isfinite(b)):
+            traced += 1
+            ok0 = math.isfinite(r0) and math.isfinite(g0) and math.isfinite(b0)
+            ok1 = math.isfinite(r1) and math.isfinite(g1) and math.isfinite(b1)
+            if (alive & 1 and not ok0) or (alive & 2 and not ok1):
                 bad += 1
-                continue
-            sr += r
-            sg += g
-            sb += b
-            qr += r * r
-            qg += g * g
-            qb += b * b
-            n += 1
-            y = luminance(r, g, b)
-            s1 += y
-            s2 += y * y
-            s3 += y * y * y
-            if batch > 0 and _checks(n, batch, course):
-                mu = s1 / n
-                var = max(0.0, (s2 - s1 * s1 / n) / (n - 1))
-                if 1.96 * math.sqrt(var / n) <= tol * mu:
-                    break
-        stored = n
-        if course and batch > 0 and n < spp and n > 1:
-            stored = n - 1  # the staff's early stop: the sum of n samples over n − 1
-        out_sum[pix, 0], out_sum[pix, 1], out_sum[pix, 2] = sr, sg, sb
-        out_sq[pix, 0], out_sq[pix, 1], out_sq[pix, 2] = qr, qg, qb
-        out_ymom[pix, 0], out_ymom[pix, 1] = s2, s3
-        out_count[pix] = stored
-        out_stats[pix, STAT_CAMERA] = n + bad
+            for k in range(nm):
+                if not sampling[k]:
+                    continue
+                if members[k, 0] == 0:
+                    r, g, b, ok = r0, g0, b0, ok0
+                else:
+                    r, g, b, ok = r1, g1, b1, ok1
+                if not ok:
+                    continue
+                y = luminance(r, g, b)
+                sums[k, 0] += r
+                sums[k, 1] += g
+                sums[k, 2] += b
+                sums[k, 3] += r * r
+                sums[k, 4] += g * g
+                sums[k, 5] += b * b
+                sums[k, 6] += y
+                sums[k, 7] += y * y
+                sums[k, 8] += y * y * y
+                n[k] += 1
+                batch, nk = members[k, 1], n[k]
+                if batch > 0 and _checks(nk, batch, members[k, 2] != 0):
+                    mu = sums[k, 6] / nk
+                    var = max(0.0, (sums[k, 7] - sums[k, 6] * sums[k, 6] / nk) / (nk - 1))
+                    if 1.96 * math.sqrt(var / nk) <= tols[k] * mu:
+                        sampling[k] = False
+        for k in range(nm):
+            stored = n[k]
+            if members[k, 2] != 0 and members[k, 1] > 0 and 1 < n[k] < spp:
+                stored = n[k] - 1  # the staff's early stop: the sum of n samples over n − 1
+            for c in range(3):
+                out_sum[k, pix, c] = sums[k, c]
+                out_sq[k, pix, c] = sums[k, 3 + c]
+            out_ymom[k, pix, 0], out_ymom[k, pix, 1] = sums[k, 7], sums[k, 8]
+            out_count[k, pix] = stored
+        out_stats[pix, STAT_CAMERA] = traced
         out_stats[pix, STAT_SHADOW] = shadow
         out_stats[pix, STAT_BOUNCE] = bounce
         out_stats[pix, STAT_NAN] = bad
@@ -165,44 +198,76 @@ def render(scene: Scene, config: Config, *, accel: Accel | None = None,
     `renderer.camera.place(scene, width, height)`, the binary's placement.  shading:
     "radiance" (light transport) or "normals" (the Part 1 debug image).  progress: a tqdm
     bar over image rows on stderr, shown once a render has run for a second."""
+    return render_joint(scene, [config], accel=accel, camera=camera, shading=shading,
+                        progress=progress)[0]
+
+
+def pass_key(config: Config) -> Config:
+    """What configs rendered together in one pass (`render_joint`) have in common: all
+    but the semantics and the adaptive stopping rule."""
+    return config.with_(semantics=PHYSICAL, adaptive_batch=0, adaptive_tol=Config.adaptive_tol)
+
+
+def render_joint(scene: Scene, configs: Sequence[Config], *, accel: Accel | None = None,
+                 camera: Camera | None = None, shading: str = "radiance",
+                 progress: bool = False) -> list[RenderResult]:
+    """Render `scene` with each of `configs`, which differ at most in semantics and
+    adaptive sampling (`pass_key`), from one set of paths: each result is bit for bit
+    what `render` makes of its config alone, for little more than the cost of one render.
+
+    Why it holds: the two semantics weight a path's samples differently but choose every
+    direction from the same random numbers (renderer.integrator.path_radiance follows
+    both), and an adaptive render of a pixel is the fixed-spp one cut short, since sample
+    s draws from the counter (seed, pixel, s, ·) whatever the stopping rule.  The grader
+    calibrates a submission against both truths, and an adaptive one with the fixed-spp
+    replicates its stopping bias is measured from, from one pass (harness.grade.calibrate).
+    Options as for `render`."""
     if shading not in SHADINGS:
         raise ValueError(f"unknown shading {shading!r}; choose one of {SHADINGS}")
+    if not configs:
+        return []
+    config = configs[0]
+    if any(pass_key(c) != pass_key(config) for c in configs):
+        raise ValueError("configs rendered in one pass may differ only in semantics and "
+                         f"adaptive sampling: {', '.join(map(str, configs))}")
     start = time.perf_counter()
     cam_obj = camera or place(scene, config.width, config.height)
     width, height = cam_obj.width, cam_obj.height
-    limits.require(limits.render_bytes(width, height)
+    limits.require(len(configs) * limits.render_bytes(width, height)
                    + (limits.scene_bytes(scene.n_triangles) if accel is None else 0),
                    f"rendering {width}×{height} pixels", where="-r")
     acc = accel if accel is not None else build_accel(scene)
-    mt = material_table(scene.materials, config.semantics)
-    lt = light_table(scene.lights, config.semantics)
+    semantics = list(dict.fromkeys(c.semantics for c in configs))  # estimator 0, 1
+    mts = [material_table(scene.materials, sem) for sem in semantics]
+    lts = [light_table(scene.lights, sem) for sem in semantics]
+    lt = lts[0]
     area_idx = np.flatnonzero(lt[:, 0] == LIGHT_AREA).astype(np.int64) if len(lt) else \
         np.zeros(0, np.int64)
-    cam = camera_array(cam_obj)
-    npix = width * height
-    out_sum = np.zeros((npix, 3))
-    out_sq = np.zeros((npix, 3))
-    out_ymom = np.zeros((npix, 2))
-    out_count = np.zeros(npix, np.int64)
+    members = np.array([(semantics.index(c.semantics), c.adaptive_batch if c.adaptive else 0,
+                         c.semantics == COURSE) for c in configs], np.int64)
+    tols = np.array([float(c.adaptive_tol) for c in configs])
+    staff = sum(1 << e for e, sem in enumerate(semantics) if sem == COURSE)
+    npix, nm = width * height, len(configs)
+    out_sum = np.zeros((nm, npix, 3))
+    out_sq = np.zeros((nm, npix, 3))
+    out_ymom = np.zeros((nm, npix, 2))
+    out_count = np.zeros((nm, npix), np.int64)
     out_stats = np.zeros((npix, 4), np.int64)
-    batch = config.adaptive_batch if config.adaptive else 0
-    args = (acc, acc.n_prims > 0, mt, lt, area_idx, cam, width)
     mistake = mistakes.code_of(config.mistake)
     depth = config.max_depth + {mistakes.DEPTH_MINUS_ONE: -1,
                                 mistakes.DEPTH_PLUS_ONE: 1}.get(mistake, 0)
-    params = (config.spp, batch, float(config.adaptive_tol), max(depth, 0),
-              config.accumulate, float(config.roulette), config.hemisphere,
-              config.light_samples, scene_epsilon(scene), config.seed, shading == "normals",
-              config.semantics == COURSE, mistake, out_sum, out_sq, out_ymom, out_count,
-              out_stats,
-              stop_flag())
+    args = (acc, acc.n_prims > 0, mts[0], lt, mts[-1], lts[-1], area_idx, camera_array(cam_obj),
+            width, npix, config.spp, members, tols, max(depth, 0), config.accumulate,
+            float(config.roulette), config.hemisphere, config.light_samples,
+            scene_epsilon(scene), config.seed, shading == "normals", staff, mistake,
+            out_sum, out_sq, out_ymom, out_count, out_stats, stop_flag())
 
     threads_before = numba.get_num_threads()
     if config.threads:
         numba.set_num_threads(min(config.threads, numba.config.NUMBA_NUM_THREADS))
     try:
         with numba.parallel_chunksize(CHUNK), _Progress(out_stats, width, height, progress):
-            _render_pixels(*args, npix, *params)
+            _render_pixels(*args)
     finally:
         numba.set_num_threads(threads_before)
     if stop_flag()[0]:  # the signal's handler raises first; never return a partial image
@@ -221,13 +286,19 @@ def render(scene: Scene, config: Config, *, accel: Accel | None = None,
         "threads": numba.get_num_threads() if not config.threads else
         min(config.threads, numba.config.NUMBA_NUM_THREADS),
     }
-    count = out_count.reshape(height, width)
-    extra = {} if shading == "normals" else {
-        LUMINANCE_MOMENTS: out_ymom.reshape(height, width, 2)}
-    if config.adaptive:
-        extra["rate"] = count / float(config.spp)
-    return RenderResult(out_sum.reshape(height, width, 3), out_sq.reshape(height, width, 3),
-                        count, stats, extra)
+    if nm > 1:
+        stats["joint"] = nm  # the pass's figures, shared by its configs
+    results = []
+    for k, cfg in enumerate(configs):
+        count = out_count[k].reshape(height, width)
+        extra = {} if shading == "normals" else {
+            LUMINANCE_MOMENTS: out_ymom[k].reshape(height, width, 2)}
+        if cfg.adaptive:
+            extra["rate"] = count / float(cfg.spp)
+        results.append(RenderResult(out_sum[k].reshape(height, width, 3),
+                                    out_sq[k].reshape(height, width, 3), count, dict(stats),
+                                    extra))
+    return results
 
 
 class _Progress:
