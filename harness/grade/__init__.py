@@ -60,7 +60,7 @@ from harness.grade.calibrate import (
     Calibration,
     Centre,
     NullModel,
-    calibrate,
+    calibrate_jointly,
     calibration_key,
     calibration_path,
     calibration_task,
@@ -90,7 +90,9 @@ from renderer.collada import load
 from renderer.config import Config
 from renderer.errors import UserError
 from renderer.imageio import watermark_mask
+from renderer.render import pass_key
 from renderer.result import RenderResult
+from renderer.scene import Scene
 from renderer.semantics import COURSE, PHYSICAL
 
 DOC = __doc__
@@ -435,13 +437,15 @@ class Group:
 
 def build_group(scene_path: Path, config: Config, *, k: int, ref_spp: int | None,
                 cache_dir: Path, refresh: bool, alpha: float, block: int | None,
-                resolution: float, other: tuple[Config, Callable[[], Grader]] | None = None
-                ) -> Group:
+                resolution: float, other: tuple[Config, Callable[[], Grader]] | None = None,
+                together: Sequence[Config] = ()) -> Group:
     """Load the scene, fetch the reference and the calibration (both cached on disk); for
     an adaptive config also the fixed-spp calibration with the same seeds, whose paired
     difference is the stopping rule's bias (harness.grade.calibrate.stopping_bias).
     other: the same command line under the other truth and a function giving its grader,
-    for the candidate "the submission follows the other truth"."""
+    for the candidate "the submission follows the other truth".  together: the configs
+    of the run's other groups on this scene (the other truth graded too), whose
+    calibrations are rendered in the same passes as this one's where not cached."""
     t0 = time.perf_counter()
     scene = load(scene_path)
     camera = place(scene, config.width, config.height)
@@ -450,13 +454,12 @@ def build_group(scene_path: Path, config: Config, *, k: int, ref_spp: int | None
     ref = reference(scene, camera, reference_config(config, spp), cache_dir=cache_dir,
                     refresh=refresh)
     t1 = time.perf_counter()
-    cal = calibrate(scene, shared_config(scene, config), k=k, cache_dir=cache_dir,
-                    refresh=refresh, accel=accel)
-    stopping = None
-    if config.adaptive:
-        fixed = calibrate(scene, fixed_config(config), k=k, cache_dir=cache_dir,
-                          refresh=refresh, accel=accel)
-        stopping = stopping_bias(cal, fixed)
+    mine = calibration_configs(scene, config)
+    cals = calibrate_jointly(scene, mine + [c for t in together
+                                            for c in calibration_configs(scene, t)],
+                             k=k, cache_dir=cache_dir, refresh=refresh, accel=accel)
+    cal = cals[0]
+    stopping = stopping_bias(cal, cals[1]) if config.adaptive else None
     t2 = time.perf_counter()
 
     def expected_for(cfg: Config) -> Centre:
@@ -483,12 +486,23 @@ def fixed_config(config: Config) -> Config:
     return config.with_(adaptive_batch=0, adaptive_tol=Config.adaptive_tol)
 
 
+def calibration_configs(scene: Scene, config: Config) -> list[Config]:
+    """The configs whose replicates a grader of `config` needs: its own (or the one it
+    shares, `shared_config`), and for an adaptive config the fixed-spp one its stopping
+    bias is measured against.  All of one pass (renderer.render.pass_key) with the other
+    truth's, so both truths calibrate together (calibrate_jointly)."""
+    return [shared_config(scene, config)] + ([fixed_config(config)] if config.adaptive else [])
+
+
 def grade_tasks(groups: Iterable[tuple[Path, Config]], *, k: int, ref_spp: int | None,
                 cache_dir: Path) -> list[Task]:
     """The renders of a grading run not yet cached (see harness.executor): per (scene,
-    config), the ground truth and each candidate mistake's reference, and the calibration."""
+    config), the ground truth and each candidate mistake's reference; and the
+    calibrations, one task per pass (calibrate_jointly), so that the truths' replicates on
+    a scene are rendered together."""
     plan = Planner()
     cache_dir = Path(cache_dir)
+    passes: dict[tuple[Path, Config], tuple[Scene, str, dict[str, Config]]] = {}
     for scene_path, config in groups:
         scene = load(scene_path)
         camera = place(scene, config.width, config.height)
@@ -505,12 +519,17 @@ def grade_tasks(groups: Iterable[tuple[Path, Config]], *, k: int, ref_spp: int |
             plan.add(key, mistakes.has(key),
                      Task(f"{label} (mistake {cfg.mistake})", render_task,
                           (scene, camera, cfg, "radiance", str(mistakes.folder))))
-        for cfg in [config, fixed_config(config)] if config.adaptive else \
-                [shared_config(scene, config)]:
+        for cfg in calibration_configs(scene, config):
             key = calibration_key(scene, cfg, replicate_seeds(k))
-            plan.add(key, calibration_path(cache_dir, key).is_file(),
-                     Task(f"{label} (calibration, K={k})", calibration_task,
-                          (scene, cfg, k, str(cache_dir))))
+            if not calibration_path(cache_dir, key).is_file():
+                one = passes.setdefault((scene_path, pass_key(cfg.with_(seed=0))),
+                                        (scene, label, {}))
+                one[2].setdefault(key, cfg)
+    for scene, label, members in passes.values():  # one task per pass: renders them all
+        what = "calibration" if len(members) == 1 else f"calibrations of {len(members)} configs"
+        plan.add("+".join(members), False,
+                 Task(f"{label} ({what}, K={k})", calibration_task,
+                      (scene, list(members.values()), k, str(cache_dir))))
     return plan.tasks
 
 

@@ -149,7 +149,11 @@ def main(argv: list[str]) -> int:
                 cache_dir=args.cache_dir, refresh=args.refresh, alpha=args.alpha,
                 block=args.block, resolution=args.resolution,
                 other=(configs[s.config, other_truth],
-                       lambda: group(s, other_truth).grader))
+                       lambda: group(s, other_truth).grader),
+                # the other graded truth's calibrations in the same passes (with --refresh
+                # each group recomputes its own anyway)
+                together=() if args.refresh else
+                [configs[s.config, t] for t in truths if t != truth])
         return groups[key]
 
     entries: list[tuple[Spec, dict[str, tuple[Grade, int]]]] = []

@@ -70,7 +70,7 @@ from __future__ import annotations
 
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -83,7 +83,7 @@ from harness.stats import VarianceTerm, block_sum, upsample
 from renderer.accel import build_accel
 from renderer.config import Config
 from renderer.imageio import THRESHOLDS
-from renderer.render import render
+from renderer.render import pass_key, render_joint
 from renderer.result import RenderResult
 from renderer.scene import LIGHT_AREA, MAT_GLASS, MAT_MIRROR, MAT_REFRACTION, Scene
 from renderer.semantics import COURSE, PHYSICAL
@@ -146,27 +146,80 @@ def calibrate(scene: Scene, config: Config, *, k: int = DEFAULT_K,
     `cache_dir/calibration/` when present.  render_fn replaces our renderer (tests)."""
     if k < 2:
         raise ValueError(f"calibration needs K >= 2 replicates, got {k}")
-    seeds = replicate_seeds(k, seed_base)
-    key = calibration_key(scene, config, seeds)
-    path = calibration_path(cache_dir, key)
-    entry = None if refresh else caches.read_npz(path, key)
-    if entry is not None and "replicates" in entry[0]:
-        arrays, meta = entry
-        return Calibration(config, seeds, arrays["replicates"].astype(np.float32),
-                           float(meta["seconds"]), key, cache="hit")
     if render_fn is None:
-        acc = accel if accel is not None else build_accel(scene)
-
-        def render_fn(cfg: Config) -> np.ndarray:
-            return render(scene, cfg, accel=acc).mean
+        return calibrate_jointly(scene, [config], k=k, cache_dir=cache_dir, refresh=refresh,
+                                 accel=accel, seed_base=seed_base)[0]
+    seeds = replicate_seeds(k, seed_base)
+    if (found := None if refresh else _cached(scene, config, seeds, cache_dir)) is not None:
+        return found
     t0 = time.perf_counter()
     reps = np.stack([np.asarray(render_fn(config.with_(seed=s)), dtype=np.float32)
                      for s in seeds])
-    seconds = time.perf_counter() - t0
+    _say(k, [config], seconds := time.perf_counter() - t0)
+    return _store(scene, config, seeds, reps, seconds, cache_dir)
+
+
+def calibrate_jointly(scene: Scene, configs: Sequence[Config], *, k: int = DEFAULT_K,
+                      cache_dir: str | Path = caches.REFERENCE, refresh: bool = False,
+                      accel=None, seed_base: int = SEED_BASE) -> list[Calibration]:
+    """`calibrate` for each of `configs`, those not cached rendered together: the configs
+    of one pass (renderer.render.pass_key: the same but for semantics and adaptive
+    sampling) in one pass per seed (renderer.render.render_joint).  Each replicate is bit
+    for bit what rendering its config alone gives, so each is cached under its own key,
+    as `calibrate` would; grading against both truths, or an adaptive config with the
+    fixed-spp replicates of its stopping bias, then costs about one calibration."""
+    if k < 2:
+        raise ValueError(f"calibration needs K >= 2 replicates, got {k}")
+    seeds = replicate_seeds(k, seed_base)
+    keys = [calibration_key(scene, c, seeds) for c in configs]
+    done: dict[str, Calibration] = {}
+    passes: dict[Config, dict[str, Config]] = {}  # pass → the configs it renders, by key
+    for c, key in zip(configs, keys, strict=True):
+        found = None if refresh or key in done else _cached(scene, c, seeds, cache_dir)
+        if found is not None:
+            done[key] = found
+        if key not in done:
+            passes.setdefault(pass_key(c.with_(seed=0)), {}).setdefault(key, c)
+    acc = accel if accel is not None or not passes else build_accel(scene)
+    for members in passes.values():
+        cfgs = list(members.values())
+        t0 = time.perf_counter()
+        reps = np.empty((len(cfgs), k, cfgs[0].height, cfgs[0].width, 3), np.float32)
+        for j, s in enumerate(seeds):
+            for m, r in enumerate(render_joint(scene, [c.with_(seed=s) for c in cfgs],
+                                               accel=acc)):
+                reps[m, j] = r.mean
+        seconds = time.perf_counter() - t0
+        for m, (key, c) in enumerate(members.items()):
+            done[key] = _store(scene, c, seeds, reps[m], seconds, cache_dir)
+        _say(k, cfgs, seconds)
+    return [done[key] for key in keys]
+
+
+def _say(k: int, configs: Sequence[Config], seconds: float) -> None:
+    what = " and ".join(map(str, configs))
+    joint = " (one pass per seed)" if len(configs) > 1 else ""
+    print(f"harness.grade.calibrate: {k} replicate renders of {what}{joint} in "
+          f"{seconds:.1f} s", file=sys.stderr)
+
+
+def _cached(scene: Scene, config: Config, seeds: tuple[int, ...],
+            cache_dir: str | Path) -> Calibration | None:
+    key = calibration_key(scene, config, seeds)
+    entry = caches.read_npz(calibration_path(cache_dir, key), key)
+    if entry is None or "replicates" not in entry[0]:
+        return None
+    arrays, meta = entry
+    return Calibration(config, seeds, arrays["replicates"].astype(np.float32),
+                       float(meta["seconds"]), key, cache="hit")
+
+
+def _store(scene: Scene, config: Config, seeds: tuple[int, ...], reps: np.ndarray,
+           seconds: float, cache_dir: str | Path) -> Calibration:
+    key = calibration_key(scene, config, seeds)
     meta = {"key": key, "seconds": seconds, "config": str(config), "seeds": list(seeds)}
-    caches.write_npz(path, {"replicates": reps}, meta, compress=True)
-    print(f"harness.grade.calibrate: {k} replicate renders of {config} in {seconds:.1f} s",
-          file=sys.stderr)
+    caches.write_npz(calibration_path(cache_dir, key), {"replicates": reps}, meta,
+                     compress=True)
     return Calibration(config, seeds, reps, seconds, key)
 
 
@@ -187,9 +240,12 @@ def calibration_path(cache_dir: str | Path, key: str) -> Path:
     return caches.calibration_dir(Path(cache_dir)) / f"{key}.npz"
 
 
-def calibration_task(scene: Scene, config: Config, k: int, cache_dir: str) -> str:
-    """The K replicate renders into the cache (an executor task); returns the key."""
-    return calibrate(scene, config, k=k, cache_dir=cache_dir, accel=worker_accel(scene)).key
+def calibration_task(scene: Scene, configs: list[Config], k: int, cache_dir: str) -> str:
+    """The K replicate renders of configs of one pass into the cache (an executor task);
+    returns their keys."""
+    cals = calibrate_jointly(scene, configs, k=k, cache_dir=cache_dir,
+                             accel=worker_accel(scene))
+    return "+".join(c.key for c in cals)
 
 
 @dataclass(frozen=True)
