@@ -53,12 +53,6 @@ def bench_dir(root: Path = ROOT) -> Path:
     return Path(root) / "bench"
 
 
-def mistake_dir(reference: Path) -> Path:
-    """The grader's renders of known mistakes (harness.grade.mistakes), beside the
-    references they stand in for."""
-    return Path(reference) / "mistakes"
-
-
 def export_dir(reference: Path, export_digest: str) -> Path:
     return Path(reference) / "scenes" / export_digest[:24]
 

@@ -104,7 +104,8 @@ def synthetic():
     mu = truth()
     bounce_less = mu * (1.0 - 0.3 * np.linspace(0, 1, H))[:, None, None]
     cand = Candidate("missing_bounce", "one bounce too few",
-                     lambda: Centre.of(reference_of(bounce_less, seed=5)))
+                     lambda: Centre.of(reference_of(bounce_less, seed=5)),
+                     lambda: calibration_of(bounce_less).replicates)
     grader = Grader(reference_of(mu), calibration_of(mu), alpha=ALPHA, candidates=[cand])
     return mu, bounce_less, grader
 

@@ -126,12 +126,15 @@ def test_no_shadow_eps_is_acne(box):
 
 
 def test_tiny_bench_names_mistakes_and_blames_no_correct_render(tmp_path):
-    """harness.bench mistakes at its tiny size (a bundled scene, -r 32 24, 16 spp) on three
-    mistakes the grader sees: each named right, the correct render not blamed."""
+    """harness.bench mistakes at its tiny size (a bundled scene, -r 32 24, 16 spp) on five
+    mistakes the grader sees: each named right, the correct render not blamed.  no_pdf
+    clips every pixel (a correct render's noise moved there expected a PNG brighter than
+    the clip, and it was never named); depth_plus_one was named no_pdf while candidates
+    were ranked by Σ z² alone (harness.grade.mistakes.deviance)."""
     pytest.importorskip("mitsuba", reason="Mitsuba 3 renders the ground truth")
     from harness.bench.mistakes import SIZES, run, table
 
-    names = ["no_cos", "no_ns_area", "no_shadow_eps"]
+    names = ["no_cos", "no_pdf", "no_ns_area", "depth_plus_one", "no_shadow_eps"]
     record = run(SIZES["tiny"], trials=1, cache_dir=tmp_path, truth="course", names=names,
                  log=lambda _: None)
     print(table(record))

@@ -54,7 +54,6 @@ from pathlib import Path
 import numpy as np
 from scipy import stats as sps
 
-from harness import caches
 from harness.executor import Planner, Task
 from harness.grade.calibrate import (
     Calibration,
@@ -82,7 +81,6 @@ from harness.grade.mistakes import (
 from harness.grade.submission import Submission
 from harness.mitsuba.reference import reference, reference_tasks
 from harness.plan import grade_block, reference_config, reference_spp
-from harness.render_cache import RenderCache, render_task
 from harness.stats import VarianceTerm, block_mean, upsample
 from renderer.accel import build_accel
 from renderer.camera import place
@@ -217,8 +215,18 @@ class Grader:
 
     def candidate_centre(self, cand: Candidate) -> Centre:
         if cand.name not in self._candidate_centres:
-            self._candidate_centres[cand.name] = cand.expected()
+            self._candidate_centres[cand.name] = (
+                cand.expected() if cand.expected is not None
+                else Centre.of_replicates(cand.replicates()))
         return self._candidate_centres[cand.name]
+
+    def candidate_null(self, cand: Candidate, encoding: str) -> NullModel:
+        """The null model of candidate mistake `cand`: its own replicates (its noise and
+        its clipping, harness.grade.mistakes.Candidate) around its centre.  Built on each
+        use and not kept, like the widened models: each holds K replicates of the image,
+        and a grader keeping one per candidate would hold a dozen calibrations."""
+        cc = self.candidate_centre(cand)
+        return null_model(cand.replicates(), cc.mean, cc.var, cc.dof, encoding, self.block)
 
     def _noise(self, diff: np.ndarray, terms: list[VarianceTerm], ok: np.ndarray,
                own: Sequence[int] | None = None, unclipped: np.ndarray | None = None
@@ -316,9 +324,11 @@ class Grader:
 
     def explain(self, sub: Submission, fam: Family) -> dict | None:
         """Fit the submission against the expected images of known mistakes (each
-        candidate's centre, or the other truth's own grader: its noise and centre) with the
-        same family of tests, and as a fallback against a free global scale (fitted on the
-        whole image); harness.grade.mistakes.choose names the cause, or None."""
+        candidate's own null model, or the other truth's own grader: its noise and centre)
+        with the same family of tests, and as a fallback against a free global scale (fitted
+        on the whole image: a correct render's null model moved to first order, which
+        keeps its clipping; a fallback, worded as only a scale); harness.grade.mistakes.choose
+        names the cause, or None."""
         null = self.null(sub.encoding)
         c = self.centre
         whole = fam.pooled_by_name("whole")
@@ -337,8 +347,7 @@ class Grader:
                     other = cand.judge()
                     cfam, _ = other._test(sub.values, other.null(sub.encoding))
                 else:
-                    cc = self.candidate_centre(cand)
-                    cfam, _ = self._test(sub.values, null.recentred(cc.mean, cc.var, cc.dof))
+                    cfam, _ = self._test(sub.values, self.candidate_null(cand, sub.encoding))
             except UserError:
                 continue
             fits.append(Fit(cand.name, cand.cause, cfam))
@@ -463,12 +472,11 @@ def build_group(scene_path: Path, config: Config, *, k: int, ref_spp: int | None
         return Centre.of(reference(scene, camera, reference_config(cfg, spp),
                                    cache_dir=cache_dir, refresh=refresh), stopping)
 
-    mistakes = RenderCache(caches.mistake_dir(Path(cache_dir)))
+    def replicates_for(cfg: Config) -> np.ndarray:
+        return calibrate(scene, shared_config(scene, cfg), k=k, cache_dir=cache_dir,
+                         refresh=refresh, accel=accel).replicates
 
-    def rendered_for(cfg: Config) -> Centre:
-        return Centre.of(mistakes.render(scene, cfg, accel=accel, camera=camera), stopping)
-
-    candidates = candidates_for(scene, config, expected_for, rendered_for)
+    candidates = candidates_for(scene, config, expected_for, replicates_for)
     if other is not None and (cand := other_truth(scene, config, *other)) is not None:
         candidates.append(cand)
     grader = Grader(ref, cal, config=config, stopping=stopping, alpha=alpha, block=block,
@@ -486,27 +494,25 @@ def fixed_config(config: Config) -> Config:
 def grade_tasks(groups: Iterable[tuple[Path, Config]], *, k: int, ref_spp: int | None,
                 cache_dir: Path) -> list[Task]:
     """The renders of a grading run not yet cached (see harness.executor): per (scene,
-    config), the ground truth and each candidate mistake's reference, and the calibration."""
+    config), the ground truth and each candidate mistake's reference, the calibration, and
+    each candidate's replicates (a calibration of the config it stands for)."""
     plan = Planner()
     cache_dir = Path(cache_dir)
     for scene_path, config in groups:
         scene = load(scene_path)
         camera = place(scene, config.width, config.height)
         label = f"{Path(scene_path).stem} / {config}"
-        wanted, ours = [config], []
-        for cand in candidates_for(scene, config, wanted.append, ours.append):
-            cand.expected()  # records the config this candidate's reference or render is
+        wanted, replicated = [config], []
+        for cand in candidates_for(scene, config, wanted.append, replicated.append):
+            if cand.expected is not None:
+                cand.expected()  # records the config whose reference is its centre
+            cand.replicates()    # and the config of its replicates
         spp = reference_spp(config.spp, ref_spp, grading=True)
         for cfg in wanted:
             reference_tasks(plan, label, scene, camera, reference_config(cfg, spp), cache_dir)
-        mistakes = RenderCache(caches.mistake_dir(cache_dir))
-        for cfg in ours:
-            key = mistakes.key(scene, cfg, camera=camera)
-            plan.add(key, mistakes.has(key),
-                     Task(f"{label} (mistake {cfg.mistake})", render_task,
-                          (scene, camera, cfg, "radiance", str(mistakes.folder))))
-        for cfg in [config, fixed_config(config)] if config.adaptive else \
-                [shared_config(scene, config)]:
+        own = [config, fixed_config(config)] if config.adaptive else \
+            [shared_config(scene, config)]
+        for cfg in own + [shared_config(scene, c) for c in replicated]:
             key = calibration_key(scene, cfg, replicate_seeds(k))
             plan.add(key, calibration_path(cache_dir, key).is_file(),
                      Task(f"{label} (calibration, K={k})", calibration_task,

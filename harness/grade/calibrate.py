@@ -207,6 +207,19 @@ class Centre:
     dof: np.ndarray
 
     @classmethod
+    def of_replicates(cls, replicates: np.ndarray) -> Centre:
+        """The centre of a render known only from K replicates (K,H,W,3) of it: their mean,
+        with the variance of a mean of K (dof K − 1).  Given to null_model with those same
+        replicates, E[g] is then mean_k g(X_k) exactly (the move s·(centre − X̄) is zero),
+        and its variance terms, Var[g − s·X]/K and s²·Var[X]/K, add up to Var[g]/K where
+        nothing clips (g ≈ X, s = 1) and exceed it near the clip (there g − s·X falls as X
+        rises, a negative covariance the sum leaves out): on the safe side.  Its K·spp
+        samples make it a sharper centre than one extra render would."""
+        x = np.asarray(replicates, dtype=np.float64)
+        k = x.shape[0]
+        return cls(x.mean(axis=0), x.var(axis=0, ddof=1) / k, np.full(x.shape[1:3], k - 1.0))
+
+    @classmethod
     def of(cls, reference: RenderResult, stopping: Centre | None = None) -> Centre:
         dof = np.maximum(reference.count - 1, 1).astype(np.float64)
         if stopping is None:
@@ -257,9 +270,11 @@ class NullModel:
 
     def recentred(self, centre: np.ndarray, centre_var: np.ndarray,
                   centre_dof: np.ndarray | float) -> NullModel:
-        """The same noise around another expected image (a candidate mistake, or ground
-        truth times a scale), moved to first order: E[g] + s·(centre' − centre), with the
-        new centre's own variance in place of the reference's."""
+        """The same noise around another expected image (ground truth times a scale: the
+        grader's fallback fit), moved to first order: E[g] + s·(centre' − centre), with the
+        new centre's own variance in place of the reference's.  It keeps this model's
+        clipping, so it is only right for a small move: a known mistake, which may be far
+        brighter, gets a null model of its own replicates (harness.grade.mistakes)."""
         shift = with_luminance(self.slope * (np.asarray(centre, np.float64) - self.centre))
         terms = list(self.terms)
         terms[2] = _centre_term(self.slope, centre_var, centre_dof)

@@ -84,7 +84,6 @@ class Family:
     block_p_adj: np.ndarray
     pooled: list[Pooled]
     alpha: float
-    chi2: float
     radiance_blocks: BlockTest      # the luminance blocks on their unclipped blocks only
     block_sensitivity: np.ndarray   # Σ m per block: what a radiance scale moves there
 
@@ -217,11 +216,8 @@ def run_family(diff: np.ndarray, null: NullModel, terms: list[VarianceTerm], thi
     block_adj[tested] = adj[: int(tested.sum())]
     for p, a in zip(pooled, adj[int(tested.sum()):], strict=True):
         p.p_adj = float(a)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        z = np.where(blocks.se > 0, blocks.estimate / blocks.se, 0.0)
-    chi2 = float(np.sum(z[tested] ** 2))
     radiance = block_test(diff[..., Y], ty, ref=e[..., Y], block=block, mask=unclipped)
-    return Family(blocks, block_adj, pooled, alpha, chi2, radiance,
+    return Family(blocks, block_adj, pooled, alpha, radiance,
                   block_sum(m[..., Y], block, mask))
 
 

@@ -1,9 +1,10 @@
 """Known mistakes the grader tries when a submission is biased: each with the expected
 image it converges to (a Mitsuba reference of a neighbouring config, our render with a
-catalogued homework mistake switched on (renderer.mistakes), or the other ground truth),
-so that a fit can say "this looks like the cosine term missing from direct lighting" or
-"this follows the starter code, not physics" rather than only "biased"; and the rule that
-names one (`choose`)."""
+catalogued homework mistake switched on (renderer.mistakes), or the other ground truth)
+and renders of it at the submission's config (its own noise and clipping), so that a fit
+can say "this looks like the cosine term missing from direct lighting" or "this follows
+the starter code, not physics" rather than only "biased"; and the rule that names one
+(`choose`)."""
 
 from __future__ import annotations
 
@@ -12,9 +13,10 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from harness.grade.calibrate import Centre
 from harness.grade.family import Family
-from renderer import limits
 from renderer.config import Config
 from renderer.mistakes import CATALOGUE
 from renderer.scene import DELTA_LIGHTS, LIGHT_AREA, Scene
@@ -23,49 +25,53 @@ from renderer.semantics import COURSE, PHYSICAL
 
 @dataclass
 class Candidate:
-    """A known mistake: name, the cause in words, and either a function returning the
-    centre (mean and variance) of what that mistake converges to, whose null model is this
-    grader's noise moved there, or `judge`, a function returning the grader of another
-    truth, whose own null model (its noise, its centre) is the hypothesis."""
+    """A known mistake: name, the cause in words, and either `replicates`, a function
+    returning K renders of it at the submission's config (K,H,W,3), with `expected`, one
+    returning the centre (mean and variance) of what it converges to (None: the mean of
+    those replicates, Centre.of_replicates), whose null model
+    (harness.grade.calibrate.null_model) is the hypothesis; or `judge`, a function
+    returning the grader of another truth, whose own null model (its noise, its centre) is
+    the hypothesis.
+
+    A candidate has replicates of its own because a mistake changes more than the mean:
+    moving a correct render's null model to the candidate's centre to first order
+    (NullModel.recentred) keeps the correct render's clipping and noise, so where the
+    mistake is much brighter its expected PNG value runs past the clip level (the 8-bit
+    code 255 is a ceiling) and its noise is the correct one's.  Measured on the bundled
+    cornell_spheres at -s 16 -l 2 -m 2 -r 32 24, where no correct render clips: the moved
+    model of `no_pdf` expected a mean luminance of 3.4 from a PNG that cannot exceed the
+    clip (its renders read 0.71, every pixel clipped), and that of `double_emission` 0.96
+    with 46% of its values above the clip, where its renders read 0.43; the first was never
+    named, the second named `no_cos` every time."""
 
     name: str
     cause: str
     expected: Callable[[], Centre] | None = None
+    replicates: Callable[[], np.ndarray] | None = None
     judge: Callable[[], Any] | None = None  # () -> harness.grade.Grader
 
 
-MISTAKE_SPP = 2  # a mistake's expected image: our render at 2× the submission's spp (one
-# calibration's cost for eight candidates; its noise is part of the test)
-MISTAKE_SEED = 0x3157_0000  # far from the replicates' and the seeds people pick
-# "Clearly better than the runner-up": Σz² at least this much smaller, a Gaussian likelihood
-# ratio exp(Δ/2) of 100 or more in favour of the winner.
+# "Clearly better than the runner-up": a deviance at least this much smaller, a Gaussian
+# likelihood ratio exp(Δ/2) of 100 or more in favour of the winner.
 CLEAR_MARGIN = 2.0 * math.log(100.0)
 
 
-def mistake_config(config: Config, name: str) -> Config:
-    """The render whose mean is catalogued mistake `name`'s expected image: the
-    submission's config with the mistake switched on, at fixed MISTAKE_SPP × its spp (an
-    adaptive config's stopping bias is added to its centre, as to the reference's) and a
-    seed of its own."""
-    spp = min(config.spp * MISTAKE_SPP, limits.BOUNDS["-s"].hi)
-    return config.with_(mistake=name, spp=spp, seed=MISTAKE_SEED, adaptive_batch=0,
-                        adaptive_tol=Config.adaptive_tol)
-
-
 def candidates_for(scene: Scene, config: Config, expected_for: Callable[[Config], Centre],
-                   rendered_for: Callable[[Config], Centre]) -> list[Candidate]:
+                   replicates_for: Callable[[Config], np.ndarray]) -> list[Candidate]:
     """The known mistakes worth fitting for this scene and config: every entry of the
     homework's catalogue (renderer.mistakes) that changes this config's expected image,
     and light and hemisphere sampling swapped where delta lights exist.
 
+    replicates_for(cfg) is K renders of cfg by our renderer (a calibration): each
+    candidate's noise and clipping are those of the config it stands for (see Candidate).
     expected_for(cfg) is the centre of a correct render of cfg under the grader's truth
     (its Mitsuba reference); a mistake that equals a correct render of another config (max
-    depth off by one) is fitted against that.  rendered_for(cfg) is the mean of OUR render
-    of cfg: the other mistakes have no Mitsuba counterpart, and their expected image is
-    rendered by our renderer with the mistake switched on.  That is no breach of "ground
-    truth is Mitsuba's": a candidate is a hypothesis about what went wrong, not the truth a
-    verdict is judged against, and our renderer agrees with Mitsuba where it is correct
-    (the gates), so its mistaken variant is the mistake's expectation."""
+    depth off by one) is centred on that.  The other mistakes have no Mitsuba counterpart:
+    their centre is the mean of their replicates (expected None), our renderer with the
+    mistake switched on.  That is no breach of "ground truth is Mitsuba's": a
+    candidate is a hypothesis about what went wrong, not the truth a verdict is judged
+    against, and our renderer agrees with Mitsuba where it is correct (the gates), so its
+    mistaken variant is the mistake's expectation."""
     out = []
     for m in CATALOGUE.values():
         if not m.applies(scene, config):
@@ -73,10 +79,11 @@ def candidates_for(scene: Scene, config: Config, expected_for: Callable[[Config]
         cause = f"{m.summary[0].lower()}{m.summary[1:].rstrip('.')} (in {m.function})"
         if m.equivalent is not None:
             other = m.equivalent(config)
-            out.append(Candidate(m.name, cause, lambda c=other: expected_for(c)))
+            out.append(Candidate(m.name, cause, lambda c=other: expected_for(c),
+                                 lambda c=other: replicates_for(c)))
         else:
-            out.append(Candidate(m.name, cause,
-                                 lambda n=m.name: rendered_for(mistake_config(config, n))))
+            bad = config.with_(mistake=m.name)
+            out.append(Candidate(m.name, cause, None, lambda c=bad: replicates_for(c)))
     if any(scene.has_light(k) for k in DELTA_LIGHTS) and config.max_depth >= 1:
         if config.hemisphere:
             text = ("light sampling where hemisphere sampling (-H) was asked: the submission "
@@ -84,8 +91,9 @@ def candidates_for(scene: Scene, config: Config, expected_for: Callable[[Config]
         else:
             text = ("hemisphere sampling where light sampling was asked: the submission "
                     "misses the point/directional lights, which only light sampling sees")
-        out.append(Candidate("hemisphere_mixup", text,
-                             lambda: expected_for(config.with_(hemisphere=not config.hemisphere))))
+        swapped = config.with_(hemisphere=not config.hemisphere)
+        out.append(Candidate("hemisphere_mixup", text, lambda: expected_for(swapped),
+                             lambda: replicates_for(swapped)))
     return out
 
 
@@ -99,25 +107,46 @@ class Fit:
     family: Family
 
 
+def deviance(families: Sequence[Family]) -> list[float]:
+    """Each family's Gaussian deviance, −2 ln L up to a shared constant, of its luminance
+    block means: Σ z² + ln se² over the blocks every family tests with se > 0 (one set of
+    blocks for all, so the sums compare).
+
+    Σ z² alone ranks hypotheses fairly only when they share one variance.  Each candidate
+    has its own (its replicates' noise, and the submission's noise ratio ρ̂ measured
+    against it), and a larger variance explains any deviation more cheaply: a candidate
+    whose every pixel clips has almost no variance, so a submission unlike it is read as
+    hugely noisy (ρ̂ in the hundreds), its z shrink, and its Σ z² beats the right
+    candidate's.  The ln se² term makes it pay for the variance it needed."""
+    se = np.stack([f.blocks.se for f in families])
+    keep = np.logical_and.reduce([f.blocks.tested for f in families]) & (se > 0).all(axis=0)
+    out = []
+    for f, s in zip(families, se, strict=True):
+        z = f.blocks.estimate[keep] / s[keep]
+        out.append(float(np.sum(z * z + np.log(s[keep] ** 2))))
+    return out
+
+
 def choose(fits: Sequence[Fit], scale: Fit | None) -> dict | None:
     """The likely cause of a biased submission, or None.
 
     A known mistake is named only when it fits (the family of tests against its expected
     image rejects nothing) and is clearly better than the runner-up among those that fit
-    (Σz² smaller by CLEAR_MARGIN); two that fit about equally are both named as "cannot be
-    told apart" and neither is blamed.  Otherwise, a global scale that fits is reported as
-    what it is, a scale, not a diagnosis."""
-    ranked = sorted(fits, key=lambda f: f.family.chi2)
-    ranking = [{"name": f.name, "chi2": f.family.chi2, "fits": not f.family.reject,
+    (its deviance smaller by CLEAR_MARGIN); two that fit about equally are both named as
+    "cannot be told apart" and neither is blamed.  Otherwise, a global scale that fits is
+    reported as what it is, a scale, not a diagnosis."""
+    dev = dict(zip((f.name for f in fits), deviance([f.family for f in fits]), strict=True))
+    ranked = sorted(fits, key=lambda f: dev[f.name])
+    ranking = [{"name": f.name, "deviance": dev[f.name], "fits": not f.family.reject,
                 "p_value": f.family.p_family} for f in ranked]
     good = [f for f in ranked if not f.family.reject]
-    margin = good[1].family.chi2 - good[0].family.chi2 if len(good) > 1 else math.inf
+    margin = dev[good[1].name] - dev[good[0].name] if len(good) > 1 else math.inf
     if good and margin >= CLEAR_MARGIN:
         best = good[0]
         return {"name": best.name, "text": best.text, "p_value": best.family.p_family,
                 "margin": margin, "runner_up": good[1].name if len(good) > 1 else None,
                 "also": [], "ranking": ranking}
-    tied = [f.name for f in good if f.family.chi2 - good[0].family.chi2 < CLEAR_MARGIN]
+    tied = [f.name for f in good if dev[f.name] - dev[good[0].name] < CLEAR_MARGIN]
     if scale is None or scale.family.reject:
         return None
     lead = (f"no known mistake fits clearly ({' and '.join(tied)} fit about equally)"
