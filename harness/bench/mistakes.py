@@ -11,7 +11,11 @@ stay at or below the grader's α.
 A mistake is *detectable at this spp* when the grader's family, run on its expected image
 (noise-free), has a test whose noncentrality |z| reaches z(α/2N) + z(0.9): a bias the
 family sees with 90% power.  The goal: named right in ≥ 90% of trials for every detectable
-mistake; the others are listed as undetectable.
+mistake; the others are listed as undetectable.  Beside it the bench says how far each
+mistake stands from the nearest other candidate (`separation`): Σ z² of the difference of
+their expected images in its noise, about what a trial's naming margin averages; below the
+grader's CLEAR_MARGIN this size cannot tell the two images apart, and the mistake is named
+as itself only when the noise happens to favour it.
 
 Sizes: `--full` the course's view, 480×360 at 64 spp, 10 trials; default (`--quick`) the
 -r 120 90 view (the centre of the course's, as the binary narrows it) at 64 spp, 3 trials;
@@ -32,6 +36,8 @@ from scipy import stats as sps
 from harness import caches, jsonio
 from harness.grade import Grader, build_group
 from harness.grade.calibrate import with_luminance
+from harness.grade.family import run_family
+from harness.grade.mistakes import CLEAR_MARGIN
 from harness.grade.submission import read_submission
 from renderer.accel import build_accel
 from renderer.cli import ArgumentParser, run_cli
@@ -89,6 +95,35 @@ def detectable(grader: Grader, name: str) -> tuple[bool, float]:
     return max(zs) >= need, max(zs)
 
 
+def separation(grader: Grader, names: list[str]) -> dict[str, tuple[str, float]]:
+    """Per candidate in `names`, the nearest other candidate and how far apart their
+    expected PNG images are in this candidate's noise: Σ z² over the luminance blocks of
+    the other's expected image tested against this one's null model (noncentralities, no
+    noise ratio fitted).  A submission of this mistake beats that candidate's deviance
+    (harness.grade.mistakes.deviance) by about this much on average, when the noise ratio
+    fitted against the other brings its variance to this one's; one below CLEAR_MARGIN
+    cannot be named clearly at this size.  Each candidate's null model is built twice and
+    not kept (one at a time: each holds K replicates of the image)."""
+    cands = [c for c in grader.candidates if c.judge is None]
+    expected = {c.name: grader.candidate_null(c, "png").expected for c in cands}
+    out = {}
+    for n in names:
+        null = grader.candidate_null(next(c for c in cands if c.name == n), "png")
+        apart = {}
+        for o, e in expected.items():
+            if o == n:
+                continue
+            diff = e - null.expected
+            ok = grader.mask & np.isfinite(diff).all(axis=-1)
+            fam = run_family(diff, null, null.terms, null.third, ok, grader.regions,
+                             grader.block, grader.alpha)
+            z = (fam.blocks.estimate / fam.blocks.se)[fam.blocks.tested & (fam.blocks.se > 0)]
+            apart[o] = float(np.sum(z * z))
+        nearest = min(apart, key=apart.get)
+        out[n] = (nearest, apart[nearest])
+    return out
+
+
 def outcome(grade, truth: str) -> str:
     """right / wrong:NAME / unnamed / missed for a render of mistake `truth` ("" = none)."""
     if grade.verdict != "biased":
@@ -134,11 +169,14 @@ def run(size: Size, *, trials: int, cache_dir: Path, truth: str, names: list[str
                 correct["biased"] += g.verdict == "biased"
                 correct["blamed"] += bool(g.verdict == "biased" and g.cause
                                           and g.cause["name"] in CATALOGUE)
+            apart = separation(grader, chosen)
             for i, name in enumerate(chosen):
                 seen, z = detectable(grader, name)
                 row = rows.setdefault(name, {"trials": 0, "right": 0, "wrong": {},
                                              "unnamed": 0, "missed": 0, "detectable": {}})
-                row["detectable"][path.stem] = {"detectable": seen, "max_z": z}
+                nearest, margin = apart[name]
+                row["detectable"][path.stem] = {"detectable": seen, "max_z": z,
+                                                "nearest": nearest, "margin": margin}
                 for trial in range(trials):
                     seed = SEED_BASE + 1000 * si + 100 * trial + 1 + i
                     out = outcome(grade(config.with_(seed=seed, mistake=name), name), name)
@@ -157,7 +195,7 @@ def table(record: dict) -> str:
     lines = [f"mistakes bench: {record['size']} on {', '.join(record['scenes'])}, truth "
              f"{record['truth']}, {record['trials']} trial(s) per scene",
              f"  {'mistake':<18} {'n':>3} {'right':>6} {'wrong':>6} {'unnamed':>8} "
-             f"{'missed':>7}  detectable (max |z|) / wrong names"]
+             f"{'missed':>7}  detectable (max |z|; nearest other, margin) / wrong names"]
     goal_met = True
     for name, r in record["mistakes"].items():
         det = r["detectable"]
@@ -166,8 +204,8 @@ def table(record: dict) -> str:
         rate = r["right"] / r["trials"] if r["trials"] else 0.0
         if any_det and rate < 0.9:
             goal_met = False
-        dtext = ", ".join(f"{s} {'yes' if d['detectable'] else 'no'} ({d['max_z']:.1f})"
-                          for s, d in det.items())
+        dtext = ", ".join(f"{s} {'yes' if d['detectable'] else 'no'} ({d['max_z']:.1f}; "
+                          f"{d['nearest']} {d['margin']:+.0f})" for s, d in det.items())
         wtext = f"; named {', '.join(f'{k}×{v}' for k, v in r['wrong'].items())}" if wrong else ""
         lines.append(f"  {name:<18} {r['trials']:>3} {r['right']:>6} {wrong:>6} "
                      f"{r['unnamed']:>8} {r['missed']:>7}  {dtext}{wtext}")
@@ -177,6 +215,11 @@ def table(record: dict) -> str:
     lines.append(f"  correct renders: {c['trials']}, biased {c['biased']}, blamed on a mistake "
                  f"{c['blamed']} (α = {record['alpha']})")
     lines.append(f"  undetectable at this spp: {', '.join(undetectable) or 'none'}")
+    close = [f"{n} ({d['nearest']}, {s})" for n, r in record["mistakes"].items()
+             for s, d in r["detectable"].items()
+             if d["detectable"] and d["margin"] < CLEAR_MARGIN]
+    lines.append(f"  detectable but within the naming margin ({CLEAR_MARGIN:.1f}) of another "
+                 f"candidate: {', '.join(close) or 'none'}")
     lines.append(f"  goal (detectable mistakes named right in ≥ 90% of trials): "
                  f"{'met' if goal_met else 'NOT met'}")
     return "\n".join(lines)
