@@ -153,6 +153,20 @@ def test_synthetic_missing_bounce_names_the_cause(synthetic):
     assert "one bounce too few" in g.summary
 
 
+def test_synthetic_twin_candidates_are_both_named_and_neither_blamed(synthetic):
+    """Two candidates with one expected image (no_pdf and no_ns_area on a PNG that clips
+    everywhere are such a pair): the submission fits both, and neither is named."""
+    _, bounce_less, grader = synthetic
+    one = grader.candidates[0]
+    twin = Candidate("twin", "the same image", one.expected, one.replicates)
+    pair = Grader(grader.reference, grader.calibration, alpha=ALPHA, candidates=[one, twin])
+    g = pair.grade(as_png(spp_mean(bounce_less, 9)))
+    assert g.verdict == "biased"
+    assert g.cause and g.cause["name"] not in ("missing_bounce", "twin"), g.summary
+    assert sorted(g.cause["also"]) == ["missing_bounce", "twin"], g.cause
+    assert "fit about equally" in g.summary
+
+
 def test_synthetic_noisier_submission_is_not_called_biased(synthetic):
     """A render at a quarter of the spp has 4× the variance; the grader sees it (noise
     ratio), allows for it, and does not call it biased."""

@@ -51,6 +51,8 @@ class Candidate:
     judge: Callable[[], Any] | None = None  # () -> harness.grade.Grader
 
 
+# The cause named when known mistakes fit about equally and no global scale fits: none blamed.
+AMBIGUOUS = "ambiguous"
 # "Clearly better than the runner-up": a deviance at least this much smaller, a Gaussian
 # likelihood ratio exp(Δ/2) of 100 or more in favour of the winner.
 CLEAR_MARGIN = 2.0 * math.log(100.0)
@@ -133,8 +135,9 @@ def choose(fits: Sequence[Fit], scale: Fit | None) -> dict | None:
     A known mistake is named only when it fits (the family of tests against its expected
     image rejects nothing) and is clearly better than the runner-up among those that fit
     (its deviance smaller by CLEAR_MARGIN); two that fit about equally are both named as
-    "cannot be told apart" and neither is blamed.  Otherwise, a global scale that fits is
-    reported as what it is, a scale, not a diagnosis."""
+    "cannot be told apart" and neither is blamed (AMBIGUOUS, or beside a global scale that
+    fits).  Otherwise, a global scale that fits is reported as what it is, a scale, not a
+    diagnosis."""
     dev = dict(zip((f.name for f in fits), deviance([f.family for f in fits]), strict=True))
     ranked = sorted(fits, key=lambda f: dev[f.name])
     ranking = [{"name": f.name, "deviance": dev[f.name], "fits": not f.family.reject,
@@ -148,7 +151,12 @@ def choose(fits: Sequence[Fit], scale: Fit | None) -> dict | None:
                 "also": [], "ranking": ranking}
     tied = [f.name for f in good if dev[f.name] - dev[good[0].name] < CLEAR_MARGIN]
     if scale is None or scale.family.reject:
-        return None
+        if not tied:
+            return None
+        return {"name": AMBIGUOUS, "text": f"{' and '.join(tied)} fit about equally: this "
+                "image cannot tell them apart, and neither is blamed",
+                "p_value": good[0].family.p_family, "margin": margin, "runner_up": None,
+                "also": tied, "ranking": ranking}
     lead = (f"no known mistake fits clearly ({' and '.join(tied)} fit about equally)"
             if tied else "no known mistake fits")
     return {"name": scale.name, "text": f"{lead}; only {scale.text}",
