@@ -120,6 +120,8 @@ def deviance(families: Sequence[Family]) -> list[float]:
     whose every pixel clips has almost no variance, so a submission unlike it is read as
     hugely noisy (ρ̂ in the hundreds), its z shrink, and its Σ z² beats the right
     candidate's.  The ln se² term makes it pay for the variance it needed."""
+    if not families:
+        return []
     se = np.stack([f.blocks.se for f in families])
     keep = np.logical_and.reduce([f.blocks.tested for f in families]) & (se > 0).all(axis=0)
     out = []
