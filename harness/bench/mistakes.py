@@ -102,8 +102,9 @@ def separation(grader: Grader, names: list[str]) -> dict[str, tuple[str, float]]
     noise ratio fitted).  A submission of this mistake beats that candidate's deviance
     (harness.grade.mistakes.deviance) by about this much on average, when the noise ratio
     fitted against the other brings its variance to this one's; one below CLEAR_MARGIN
-    cannot be named clearly at this size.  Each candidate's null model is built twice and
-    not kept (one at a time: each holds K replicates of the image)."""
+    cannot be named clearly at this size (the record keeps it as "margin").  Each
+    candidate's null model is built at most twice and not kept (one at a time: each holds
+    K replicates of the image)."""
     cands = [c for c in grader.candidates if c.judge is None]
     expected = {c.name: grader.candidate_null(c, "png").expected for c in cands}
     out = {}
@@ -195,7 +196,7 @@ def table(record: dict) -> str:
     lines = [f"mistakes bench: {record['size']} on {', '.join(record['scenes'])}, truth "
              f"{record['truth']}, {record['trials']} trial(s) per scene",
              f"  {'mistake':<18} {'n':>3} {'right':>6} {'wrong':>6} {'unnamed':>8} "
-             f"{'missed':>7}  detectable (max |z|; nearest other, margin) / wrong names"]
+             f"{'missed':>7}  detectable (max |z|; nearest other, Σz² apart) / wrong names"]
     goal_met = True
     for name, r in record["mistakes"].items():
         det = r["detectable"]
