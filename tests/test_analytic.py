@@ -226,15 +226,22 @@ def test_area_light_irradiance():
 
 # --- hemisphere sampling against light sampling ---------------------------------------------
 
-def area_box():
+def box_walls(left: int = 1, right: int = 2) -> tuple[list, list]:
+    """The five walls of a 2-unit box open towards +z, facing in: triangles and material
+    indices (0 for floor, ceiling and back; `left` and `right` for the side walls)."""
     walls = [((0, -1, 0), (0, 0, 1), (1, 0, 0), 0), ((0, 1, 0), (1, 0, 0), (0, 0, 1), 0),
-             ((-1, 0, 0), (0, 1, 0), (0, 0, 1), 1), ((1, 0, 0), (0, 0, 1), (0, 1, 0), 2),
+             ((-1, 0, 0), (0, 1, 0), (0, 0, 1), left), ((1, 0, 0), (0, 0, 1), (0, 1, 0), right),
              ((0, 0, -1), (1, 0, 0), (0, 1, 0), 0)]
     tris, mat = [], []
     for c, ex, ey, m in walls:
         for t in quad(c, ex, ey):
             tris.append(t)
             mat.append(m)
+    return tris, mat
+
+
+def area_box():
+    tris, mat = box_walls()
     mats = make_materials([{"kind": MAT_DIFFUSE, "reflectance": (0.7, 0.7, 0.7)},
                            {"kind": MAT_DIFFUSE, "reflectance": (0.7, 0.2, 0.2)},
                            {"kind": MAT_DIFFUSE, "reflectance": (0.2, 0.2, 0.7)}])

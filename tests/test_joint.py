@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from test_analytic import SPEC, look_at, quad
+from test_analytic import SPEC, box_walls, look_at, quad
 
 from renderer.accel import build_accel
 from renderer.config import Config
@@ -37,14 +37,7 @@ CAMERA = look_at((0, 0, 3.2), (0, 0, 0), 24, 18, hfov=45)
 
 @pytest.fixture(scope="module")
 def box():
-    walls = [((0, -1, 0), (0, 0, 1), (1, 0, 0), 0), ((0, 1, 0), (1, 0, 0), (0, 0, 1), 0),
-             ((-1, 0, 0), (0, 1, 0), (0, 0, 1), 1), ((1, 0, 0), (0, 0, 1), (0, 1, 0), 0),
-             ((0, 0, -1), (1, 0, 0), (0, 1, 0), 0)]
-    tris, mat = [], []
-    for c, ex, ey, m in walls:
-        for t in quad(c, ex, ey):
-            tris.append(t)
-            mat.append(m)
+    tris, mat = box_walls(right=0)
     tris.append(quad((0.99, 0.3, 0.0), (0, 0, 0.2), (0, 0.2, 0))[0])  # on the right wall
     mat.append(2)
     mats = make_materials([
