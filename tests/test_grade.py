@@ -217,7 +217,8 @@ def test_noisier_submission_near_the_clip_is_consistent_and_a_darker_one_biased(
     """Half the spp: E[min(X, clip)] is lower at twice the noise, so judged against our
     noise a correct render reads several percent too dark (the trap, shown first).  The
     null rebuilt at the submission's noise (NullModel.widened) calls it consistent, and
-    still finds the same render 3% darker."""
+    still finds the same render 5% darker (40 of 40 on seeds 9200–9239; 3% darker 32 of
+    40: the variance carries ρ̂'s own error, which near the clip moves E[g])."""
     mu, grader = clip_grader
     subs = [as_png(spp_mean(mu, 7100 + s, spp=SPP // 2, rel_var=4.0)) for s in range(20)]
     ours = grader.null("png")
@@ -228,8 +229,23 @@ def test_noisier_submission_near_the_clip_is_consistent_and_a_darker_one_biased(
     assert all(1.5 < g.noise_ratio < 2.7 for g in grades), [g.noise_ratio for g in grades]
     assert set(grades[0].noise_ratios) == {"whole", "lit", "shadowed"}
     for s in range(3):
-        g = grader.grade(as_png(0.97 * spp_mean(mu, 7200 + s, spp=SPP // 2, rel_var=4.0)))
+        g = grader.grade(as_png(0.95 * spp_mean(mu, 7200 + s, spp=SPP // 2, rel_var=4.0)))
         assert g.verdict == "biased", g.summary
+
+
+def test_noise_ratio_error_near_the_clip_holds_alpha(clip_grader):
+    """A quarter of the spp near the clip: E[g] of the widened null depends on ρ̂, and the
+    ramp's clipped half has no block to measure it on without clipping.  Measured on it
+    (where ρ̂ reads low, 3.4 for 4) and with ρ̂'s error left out of the variance, 13 of
+    these 60 correct renders read biased (40 of 120 on seeds 9000–9119); with the whole
+    image's unclipped estimate and its error carried (Grader._noise, _rho_term) 1 of 60
+    (5 of 120).  Such renders are mostly `cannot tell`: at 4× our noise a 5% scale is not
+    found with 90% probability."""
+    mu, grader = clip_grader
+    grades = [grader.grade(as_png(spp_mean(mu, 2600 + s, spp=SPP // 4, rel_var=4.0)))
+              for s in range(60)]
+    assert sum(g.verdict == "biased" for g in grades) <= fa_bound(len(grades))
+    assert all(2.5 < g.noise_ratio < 5.5 for g in grades), [g.noise_ratio for g in grades]
 
 
 def test_scaled_image_near_the_clip_reports_its_radiance_bias(clip_grader):

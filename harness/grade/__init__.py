@@ -34,7 +34,9 @@ therefore estimated per region (the lit and the shadowed half, each channel) fro
 within-block scatter (which a smooth bias barely moves) where a correct render does not
 clip, never below 1; the null model is rebuilt at that noise (NullModel.widened), the
 estimate refined once against the rebuilt model, and what scatter is left over it inflates
-the variance.  ρ̂ is reported: a large one is itself a
+the variance.  ρ̂ is itself an estimate, and near the clip E[g] moves with it: its
+standard error (over blocks) goes into the variance through how far E[g] moves (one more
+term, common to all pixels of one estimate).  ρ̂ is reported: a large one is itself a
 finding (e.g. hemisphere sampling where light sampling was asked).
 
     submission  decoding a PNG or EXR          calibrate  the null model from K replicates
@@ -222,23 +224,43 @@ class Grader:
 
     def _noise(self, diff: np.ndarray, terms: list[VarianceTerm], ok: np.ndarray,
                own: Sequence[int] | None = None, unclipped: np.ndarray | None = None
-               ) -> tuple[dict[str, np.ndarray], np.ndarray]:
-        """ρ̂ per region (whole, lit, shadowed) and channel, never below 1, and as a map
-        (H,W,4): each pixel its half's, the whole image's where it lies in neither.  Per
-        half, because a submission's estimator may be noisier in its shadows only.
+               ) -> NoiseEstimate:
+        """ρ̂ per region (whole, lit, shadowed) and channel, never below 1, and as maps (see
+        NoiseEstimate): each pixel its half's, the whole image's where it lies in neither.
+        Per half, because a submission's estimator may be noisier in its shadows only.
         unclipped: measure it there, where the region has a block's worth of such pixels: a
         clipped value's variance grows less than the radiance's (over all pixels near the
-        clip, a render twice as noisy as ours reads as 1.8)."""
-        rho = {}
+        clip, a render twice as noisy as ours reads as 1.8).  A half without them takes the
+        whole image's estimate from its unclipped blocks when that one is larger (in
+        luminance): on clipped pixels ρ̂ reads low even against the widened model, whose
+        draws keep the shape of our noise while a mean of fewer samples is more skewed and
+        its clipped value varies less (the ramp's clipped half of tests/test_grade.py read
+        3.4 for 4, and its correct renders at a quarter of our spp read too dark, 13 of 60
+        biased); its own estimate is kept when larger, for a submission noisier there only."""
+        h, w = diff.shape[:2]
+        est, source, enough = {}, {}, {}
         for name, (_, rmask) in self.regions.items():
             keep = ok & rmask
-            if unclipped is not None and (keep & unclipped).sum() >= self.block**2:
+            enough[name] = unclipped is not None and (keep & unclipped).sum() >= self.block**2
+            if enough[name]:
                 keep &= unclipped
-            rho[name] = np.maximum(noise_ratio(diff, terms, keep, self.block, own), 1.0)
-        noise = np.broadcast_to(rho["whole"], diff.shape).copy()
+            rho, se, n = noise_ratio(diff, terms, keep, self.block, own)
+            est[name], source[name] = (np.maximum(rho, 1.0), se, n), name
         for name in REGION_NAMES[1:]:
-            noise[self.regions[name][1]] = rho[name]
-        return rho, noise
+            if (unclipped is not None and not enough[name] and enough["whole"]
+                    and est["whole"][0][Y] > est[name][0][Y]):
+                source[name] = "whole"
+        ratio = np.broadcast_to(est["whole"][0], diff.shape).copy()
+        se = np.broadcast_to(est["whole"][1], diff.shape).copy()
+        label = np.zeros((h, w), dtype=np.int64)
+        blocks = np.full((h, w), float(est["whole"][2]))
+        for name in REGION_NAMES[1:]:
+            rmask = self.regions[name][1]
+            rho, sd, n = est[source[name]]
+            ratio[rmask], se[rmask], blocks[rmask] = rho, sd, n
+            label[rmask] = REGION_NAMES.index(source[name])
+        return NoiseEstimate({name: est[source[name]][0] for name in REGION_NAMES}, ratio, se,
+                             label, blocks)
 
     def _diff(self, values: np.ndarray, null: NullModel) -> tuple[np.ndarray, np.ndarray]:
         """g − E[g], and the pixels it is tested on (no watermark, finite)."""
@@ -250,24 +272,30 @@ class Grader:
         """The family of tests of a submission against `null`, at the submission's noise:
         its own noise ratio ρ̂ per region (against `null`, where it does not clip), the
         null rebuilt at that noise (NullModel.widened: near the clip E[g] itself depends
-        on it), ρ̂ refined once against the rebuilt model, and what scatter is left over
-        the last (ρ̂ of all its terms, ≈ 1) inflating every variance term."""
+        on it), ρ̂ refined once against the rebuilt model, what scatter is left over the
+        last (ρ̂ of all its terms, ≈ 1) inflating every variance term, and the error of
+        E[g] that ρ̂'s own sampling error makes (`_rho_term`)."""
         base, noise = null, np.ones(values.shape)
         rho = {name: np.ones(values.shape[-1]) for name in REGION_NAMES}
+        first = None
         diff, ok = self._diff(values, null)
         for _ in range(WIDENINGS):
-            more, extra = self._noise(diff, null.terms, ok, OWN_NOISE,
-                                      unclipped_blocks(null.clip_prob, self.block, ok))
-            if not (extra > 1.0).any():
+            est = self._noise(diff, null.terms, ok, OWN_NOISE,
+                              unclipped_blocks(null.clip_prob, self.block, ok))
+            if not (est.ratio > 1.0).any():
                 break
-            noise = noise * extra
-            rho = {name: rho[name] * more[name] for name in REGION_NAMES}
+            if first is None:
+                first = est
+            noise = noise * est.ratio
+            rho = {name: rho[name] * est.rho[name] for name in REGION_NAMES}
             if null.encoding != "png":
                 break      # nothing clips: E[g] is linear in X, the inflation below is enough
             null = base.widened(noise)
             diff, ok = self._diff(values, null)
-        _, resid = self._noise(diff, null.terms, ok)
+        resid = self._noise(diff, null.terms, ok).ratio
         terms = [VarianceTerm(t.var * resid, t.dof) for t in null.terms]
+        if null is not base:
+            terms.append(_rho_term(base, null, noise, first, ok))
         fam = run_family(diff, null, terms, null.third * resid**1.5, ok, self.regions,
                          self.block, self.alpha)
         return fam, rho
@@ -343,6 +371,55 @@ class Grader:
                 continue
             fits.append(Fit(cand.name, cand.cause, cfam))
         return choose(fits, scale)
+
+
+@dataclass(frozen=True)
+class NoiseEstimate:
+    """A submission's noise ratio as `Grader._noise` estimates it: rho per region and
+    channel (≥ 1); per pixel (H,W,4) the ratio it gets and that estimate's standard error
+    se; source (H,W), the index in REGION_NAMES of the region whose estimate it is (a half
+    may take the whole image's), and blocks (H,W), how many blocks that estimate was
+    measured on."""
+
+    rho: dict[str, np.ndarray]
+    ratio: np.ndarray
+    se: np.ndarray
+    source: np.ndarray
+    blocks: np.ndarray
+
+
+def _rho_term(base: NullModel, null: NullModel, noise: np.ndarray, first: NoiseEstimate,
+              ok: np.ndarray) -> VarianceTerm:
+    """The variance that ρ̂'s sampling error adds to g − E[g] near the clip, where E[g] of
+    the null widened to ρ̂ (`null`, from `base` at our noise) depends on ρ̂.
+
+    shift = E[g] at ρ̂ + se − E[g] at ρ̂ per pixel and channel: one standard error of the
+    estimate moves E[g] that much (the relative error of the first estimate, whose data the
+    refinement reuses, carried to the refined ρ̂).  The error is common to all pixels of
+    one estimate, so a sum of g − E[g] over a set of them errs by Σ shift·δ, whose variance
+    is (Σ shift)²: per pixel the term is shift·S, S = Σ shift over all the tested pixels of
+    its estimate (pixels of different estimates err independently).  A sum over a whole
+    estimate's pixels (a pooled region) then gets its variance exactly; a block, a part of
+    it, gets Σ_block shift·S ≥ (Σ_block shift)², more than its share (a per-pixel term
+    cannot say which pixels it is shared with; shift has one sign, a darker E[g] at more
+    noise, so the bound holds).  Its degrees of freedom are the estimate's, n − 1 blocks,
+    spread as ν·v/Σv over the estimate's pixels so that Satterthwaite counts it once."""
+    rel = np.divide(first.se, first.ratio, out=np.zeros_like(first.se),
+                    where=first.ratio > 1.0)
+    shift = np.where(ok[..., None], base.widened(noise * (1.0 + rel)).expected - null.expected,
+                     0.0)
+    total = np.zeros_like(shift)
+    for src in np.unique(first.source):
+        sel = first.source == src
+        total[sel] = shift[sel].sum(axis=0)
+    var = np.maximum(shift * total, 0.0)
+    whole = np.zeros_like(var)
+    for src in np.unique(first.source):
+        sel = first.source == src
+        whole[sel] = var[sel].sum(axis=0)
+    dof = np.maximum(first.blocks - 1.0, 1.0)[..., None] * np.divide(
+        var, whole, out=np.zeros_like(var), where=whole > 0)
+    return VarianceTerm(var, np.where(var > 0, dof, np.inf))
 
 
 def _location(box: tuple[int, int, int, int], shape: tuple[int, int]) -> str:

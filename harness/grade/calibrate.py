@@ -58,8 +58,9 @@ model from the replicates with each one's deviation from their mean widened to t
 submission's noise (`widening`), and E[g], its variance and its skewness follow.  Measured
 on a 64×48 ramp around the clip (tests/test_grade.py `near_clip`), of correct renders at our
 spp 2/60 read as biased (seeds 7400–7459; α = 1%), at half our spp 0/60 (seeds 4200–4259),
-at a quarter 13/60 (seeds 2600–2659; 0/30 with the noise ratio given rather than
-estimated: the estimate's own error, which the variance does not carry, moves E[g]).  The
+at a quarter 1/60 (seeds 2600–2659; 13/60 before the grader took the ramp's clipped half's
+ρ̂ from the blocks that never clip and carried that estimate's own error, which moves E[g],
+in the variance: harness.grade `_rho_term`; on fresh seeds 9000–9119, 40/120 → 5/120).  The
 widening keeps the shape of our noise, not the submission's: at 480×360, where the test
 is seven times sharper, a correct render at half our spp of that ramp read as biased,
 ±0.5% in the colour channels of the clipped image (one seed; a mean of fewer samples is

@@ -226,26 +226,41 @@ def run_family(diff: np.ndarray, null: NullModel, terms: list[VarianceTerm], thi
 
 
 def noise_ratio(diff: np.ndarray, terms: list[VarianceTerm], mask: np.ndarray,
-                block: int, own: Sequence[int] | None = None) -> np.ndarray:
-    """ρ̂ per channel: the submission's within-block scatter of diff over what the null model
-    expects of it, Σ(d − d̄_block)² / Σ v·(1 − 1/P), which a smooth bias barely moves; 1 for a
+                block: int, own: Sequence[int] | None = None
+                ) -> tuple[np.ndarray, np.ndarray, int]:
+    """ρ̂ per channel, its standard error and the number of blocks it was measured on.
+
+    ρ̂ is the submission's within-block scatter of diff over what the null model expects of
+    it, R = Σ(d − d̄_block)² / Σ v·(1 − 1/P), which a smooth bias barely moves; 1 for a
     correct render.  own: the indices of the terms that are the submission's own noise;
     then the ratio of that noise alone, all the excess scatter put down to it,
-    1 + (ρ̂ − 1)·Σ v / Σ v_own (the calibration's and the reference's noise are what they
-    are whatever the submission did)."""
+    1 + (R − 1)·Σ v / Σ v_own (the calibration's and the reference's noise are what they
+    are whatever the submission did).
+
+    The standard error is the ratio estimator's over the n blocks, the independent units
+    (a block's pixels share d̄_block): Var R = n/(n − 1)·Σ_b (N_b − R·D_b)² / (Σ_b D_b)²
+    with N_b and D_b a block's numerator and denominator, so the scatter's own heavy tails
+    (a squared deviation of skewed noise) and the replicates' error in v are both in it;
+    with n − 1 degrees of freedom."""
     keep = mask[..., None]
     dbar = upsample(block_mean(diff, block, mask), block, diff.shape[:2])
     npix = upsample(block_count(diff.shape[:2], block, mask), block, diff.shape[:2])
     shrink = (1.0 - 1.0 / np.maximum(npix, 1))[..., None]
 
-    def total(v: np.ndarray) -> np.ndarray:
-        return np.where(keep, v * shrink, 0.0).sum(axis=(0, 1))
+    def per_block(v: np.ndarray) -> np.ndarray:
+        return block_sum(np.where(keep, v * shrink, 0.0), block)
 
-    num = np.where(keep, (diff - dbar) ** 2, 0.0).sum(axis=(0, 1))
-    den = total(sum(t.var for t in terms))
+    num_b = block_sum(np.where(keep, (diff - dbar) ** 2, 0.0), block)
+    den_b = per_block(sum(t.var for t in terms))
+    num, den = num_b.sum(axis=(0, 1)), den_b.sum(axis=(0, 1))
     rho = np.divide(num, den, out=np.ones_like(num), where=den > 0)
+    used = (den_b > 0).any(axis=-1)
+    n = int(used.sum())
+    resid = np.where(used[..., None], num_b - rho * den_b, 0.0)
+    se = np.divide(np.sqrt(n / max(n - 1, 1) * (resid**2).sum(axis=(0, 1))), den,
+                   out=np.zeros_like(num), where=den > 0)
     if own is None:
-        return rho
-    den_own = total(sum(terms[i].var for i in own))
-    return 1.0 + np.divide((rho - 1.0) * den, den_own, out=np.zeros_like(num),
-                           where=den_own > 0)
+        return rho, se, n
+    den_own = per_block(sum(terms[i].var for i in own)).sum(axis=(0, 1))
+    scale = np.divide(den, den_own, out=np.zeros_like(num), where=den_own > 0)
+    return 1.0 + (rho - 1.0) * scale, se * scale, n
