@@ -408,18 +408,16 @@ def _rho_term(base: NullModel, null: NullModel, noise: np.ndarray, first: NoiseE
                     where=first.ratio > 1.0)
     shift = np.where(ok[..., None], base.widened(noise * (1.0 + rel)).expected - null.expected,
                      0.0)
-    total = np.zeros_like(shift)
+    var, dof = np.zeros_like(shift), np.full_like(shift, np.inf)
     for src in np.unique(first.source):
         sel = first.source == src
-        total[sel] = shift[sel].sum(axis=0)
-    var = np.maximum(shift * total, 0.0)
-    whole = np.zeros_like(var)
-    for src in np.unique(first.source):
-        sel = first.source == src
-        whole[sel] = var[sel].sum(axis=0)
-    dof = np.maximum(first.blocks - 1.0, 1.0)[..., None] * np.divide(
-        var, whole, out=np.zeros_like(var), where=whole > 0)
-    return VarianceTerm(var, np.where(var > 0, dof, np.inf))
+        v = np.maximum(shift[sel] * shift[sel].sum(axis=0), 0.0)
+        total = v.sum(axis=0)
+        nu = max(float(first.blocks[sel][0]) - 1.0, 1.0)
+        var[sel] = v
+        dof[sel] = np.where(v > 0, nu * np.divide(v, total, out=np.ones_like(v),
+                                                  where=total > 0), np.inf)
+    return VarianceTerm(var, dof)
 
 
 def _location(box: tuple[int, int, int, int], shape: tuple[int, int]) -> str:
