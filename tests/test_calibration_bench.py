@@ -17,7 +17,7 @@ from scenes.make_scenes import bundled_scenes
 
 PRESET = PRESETS["tiny"]
 TINY = cal.Size(trials=6, power_trials=3, configs=("direct_light",), calibrations=2,
-                submissions=1)
+                submissions=1, power_last=1)
 
 
 @pytest.fixture(scope="module")
@@ -43,6 +43,18 @@ def test_detected_at_interpolates_in_log_bias():
     assert cal.detected_at({"0.01": 0.0, "0.1": 0.3}, 0.9) is None
 
 
+def test_power_rate_counts_a_pending_last_stage_at_the_rate_it_rejects_where_rendered():
+    """Two trials rendered the last stage (one biased), two left it pending, one was
+    consistent early: (1 + 2 · 1/2) / 5."""
+    def trial(verdict, reached):
+        return {"verdicts": {"0.01": {"0.01": verdict}}, "reached": {"0.01": {"0.01": reached}}}
+    trials = [trial("biased", True), trial("consistent", True), trial("pending", False),
+              trial("pending", False), trial("consistent", False)]
+    rate, counts = cal.power_rate(trials, "0.01", "0.01")
+    assert rate == pytest.approx(0.4)
+    assert counts == {"last_rendered": 2, "last_biased": 1, "last_pending": 2}
+
+
 def test_the_benchmark_measures_rates_bounds_and_power(result):
     (c,) = result["configs"]
     assert c["trials"] == TINY.trials
@@ -53,6 +65,9 @@ def test_the_benchmark_measures_rates_bounds_and_power(result):
     assert sum(c["block_p_histogram"]) > 0
     assert c["power"]["0.01"]["trials"] == TINY.power_trials
     assert c["power"]["0.01"]["rates"]["0.1"] == 1.0   # 10% darker: always found
+    last = c["power"]["0.01"]["last_stage"]["0.1"]  # 10% darker reaches the last stage in
+    assert last["last_rendered"] >= TINY.power_last  # every trial: rendered or estimated
+    assert last["last_rendered"] + last["last_pending"] == TINY.power_trials
     kinds = result["grader"]["kinds"]
     assert kinds["correct"]["n"] == TINY.calibrations * TINY.submissions
     assert kinds["global_0.05"]["biased"] == kinds["global_0.05"]["n"]
@@ -62,7 +77,7 @@ def test_the_trials_resume_from_their_cache(result):
     run = SceneRun.load(next(p for p in bundled_scenes() if p.stem == "cornell_empty"),
                         view=PRESET.view)
     planned = {p.name: p for p in run.plan(PRESET).configs}["direct_light"]
-    path = cal._trial_cache(run, planned.config, PRESET)
+    path = cal._trial_cache(run, planned.config, PRESET, TINY.power_last)
     assert len(json.loads(path.read_text())) == TINY.trials
 
 

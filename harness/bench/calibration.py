@@ -14,7 +14,16 @@ uses them), and prints and writes (`calibration.json`) for each planned config:
 - **Gate power.**  The first `power_trials` of the same renders with a transport-only bias:
   every pixel that does not see an emitter scaled by 1 − b (emission itself is never
   scaled: no real bug scales the light) for b in BIASES, judged the same way: the rate of
-  `biased` per b, and the b found 50% and 90% of the time.
+  `biased` per b, and the b found 50% and 90% of the time.  A biased render that passes
+  the first stages pends on the last, whose render (CONFIRM_FACTOR² × the spp) costs more
+  than all the others of a trial together; it is rendered for the first `power_last`
+  trials that need it per bias (at α = 0.01), and for the rest its outcome is estimated
+  from those (`power_rate`), which is unbiased because each stage renders under its own
+  seeds and so, against the one fixed reference, is independent of the stages before it.
+  (At a smaller α, where none of those needed it but some others do, the others count as
+  not found: a lower bound, and the counts say so.)  The
+  correct renders (b = 0) always take every stage they need: the false-alarm rates are
+  the procedure's own.
 - **Grader.**  Correct PNG submissions (our renders under fresh seeds, encoded as the
   binary encodes them) graded by `calibrations` independently calibrated graders (each its
   own K replicates), so the false-alarm rate is one over calibrations too, also for correct
@@ -66,7 +75,7 @@ from renderer.imageio import encode_cs184
 from renderer.result import RenderResult
 from scenes.make_scenes import bundled_scenes, course_scenes_dir
 
-FORMAT = 1
+FORMAT = 2  # 2: verdicts may be "pending" (the last stage left to power_rate), "reached"
 TRIAL_SEED = 7_000_000     # trial i renders under seed TRIAL_SEED + i
 GRADER_SEED = 0x7A11_0000  # grader calibration c uses replicate seeds from GRADER_SEED + 64·c
 ALPHAS = (1e-2, 1e-3, 1e-4)
@@ -82,18 +91,21 @@ COURSE_VIEW = "-s 64 -l 4 -m 5 -r 480 360"
 @dataclass(frozen=True)
 class Size:
     """How much a run measures: trials per config, of those how many carry the power
-    series, which configs (None: all planned), grader calibrations × submissions each."""
+    series, which configs (None: all planned), grader calibrations × submissions each,
+    and power_last: per bias, how many power trials that reach the last stage (at α = 0.01)
+    render it (the rest are estimated from them: `power_rate`)."""
 
     trials: int
     power_trials: int
     configs: tuple[str, ...] | None
     calibrations: int
     submissions: int
+    power_last: int
 
 
 SIZES = {
-    "quick": Size(40, 8, ("direct_light", "direct_hemisphere", "depth_2"), 8, 6),
-    "full": Size(200, 50, None, 8, 25),
+    "quick": Size(40, 8, ("direct_light", "direct_hemisphere", "depth_2"), 8, 6, 3),
+    "full": Size(200, 50, None, 8, 25, 50),
 }
 
 
@@ -137,11 +149,12 @@ def _sees_a_light(run: SceneRun, config: Config, ref_cache: Path) -> np.ndarray:
     return luminance(seen.mean) > 0
 
 
-def _trial_cache(run: SceneRun, config: Config, preset: Preset) -> Path:
+def _trial_cache(run: SceneRun, config: Config, preset: Preset, power_last: int) -> Path:
     cfg = config.key()
     cfg.pop("seed")
     key = identity.key({"format": FORMAT, "scene": identity.scene_digest(run.scene),
                         "config": cfg, "preset": preset.name, "biases": list(BIASES),
+                        "power_last": power_last,
                         "stages": CONFIRM_STAGES, "factor": CONFIRM_FACTOR,
                         "renderer": identity.renderer_digest()})
     return CACHE / f"{key}.json"
@@ -149,8 +162,10 @@ def _trial_cache(run: SceneRun, config: Config, preset: Preset) -> Path:
 
 def gate_trials(run: SceneRun, config: Config, preset: Preset, size: Size, *,
                 ref_cache: Path) -> list[dict]:
-    """The trials of one config, from the cache as far as it goes, then rendered."""
-    path = _trial_cache(run, config, preset)
+    """The trials of one config, from the cache as far as it goes, then rendered.  Each
+    records per bias and α its verdict ("pending" where the last stage was left to
+    `power_rate`) and whether it reached the last stage and rendered it."""
+    path = _trial_cache(run, config, preset, size.power_last)
     done = json.loads(path.read_text()) if path.is_file() else []
     if len(done) >= size.trials:
         return done[: size.trials]
@@ -166,10 +181,16 @@ def gate_trials(run: SceneRun, config: Config, preset: Preset, size: Size, *,
                 chains[b].append(compare(transport_scaled(stage, keep, 1 - b), ref,
                                          block=preset.block, stopped=cfg.adaptive,
                                          measure=False))
-            more = any(procedure(c, max(ALPHAS)) == "pending" for c in chains.values())
-            cfg = confirm_config(cfg) if more else None
+            first = max(ALPHAS)     # pending at a smaller α implies pending at this one
+            wanted = [b for b in biases if procedure(chains[b], first) == "pending"
+                      and (b == 0.0 or len(chains[b]) < CONFIRM_STAGES
+                           or _reached(done, b, first) < size.power_last)]
+            cfg = confirm_config(cfg) if wanted else None
         trial = {"seed": TRIAL_SEED + i, "verdicts": {
-            f"{b:g}": {f"{a:g}": procedure(c, a) for a in ALPHAS} for b, c in chains.items()}}
+            f"{b:g}": {f"{a:g}": procedure(c, a) for a in ALPHAS} for b, c in chains.items()},
+            "reached": {f"{b:g}": {f"{a:g}": len(c) > CONFIRM_STAGES
+                                   and procedure(c[:CONFIRM_STAGES], a) == "pending"
+                                   for a in ALPHAS} for b, c in chains.items()}}
         wt = chains[0.0][0].welch
         trial["block_p"] = [float(p) for p in wt.p[wt.tested]]
         worst = np.unravel_index(np.argmin(np.where(wt.tested, wt.p, 2.0)), wt.p.shape)
@@ -178,6 +199,29 @@ def gate_trials(run: SceneRun, config: Config, preset: Preset, size: Size, *,
         done.append(trial)
         write_text(path, jsonio.dumps(done, indent=None))
     return done
+
+
+def _reached(trials: list[dict], b: float, alpha: float) -> int:
+    """How many of these trials rendered the last stage at bias b, needed at level α."""
+    return sum(t["reached"][f"{b:g}"][f"{alpha:g}"] for t in trials if f"{b:g}" in t["reached"])
+
+
+def power_rate(trials: list[dict], b: str, a: str) -> tuple[float, dict]:
+    """The rate of `biased` at bias b and level α over these power trials, with those whose
+    last stage was left pending counted at the rate at which the last stage rejects where
+    it was rendered (k of the n trials that reached it): the stages render under their own
+    seeds, so the last one's outcome does not depend on how a trial got there, and
+    (biased + pending·k/n) / trials estimates the procedure's rate without bias.  Also
+    those counts, so the figure says what it rests on."""
+    verdicts = [t["verdicts"][b][a] for t in trials]
+    reached = [t["verdicts"][b][a] for t in trials if t["reached"][b][a]]
+    pending = verdicts.count("pending")
+    k, n = reached.count("biased"), len(reached)
+    # None reached at this α (the render rule counts at the largest α) but some pending:
+    # they count as not found, a lower bound, and the counts say so.
+    last = k / n if n else 0.0
+    rate = (verdicts.count("biased") + pending * last) / len(trials)
+    return rate, {"last_rendered": n, "last_biased": k, "last_pending": pending}
 
 
 def summarize_gate(trials: list[dict]) -> dict:
@@ -198,9 +242,11 @@ def summarize_gate(trials: list[dict]) -> dict:
     out["qq"] = qq_tail(p)
     powered = [t for t in trials if len(t["verdicts"]) > 1]
     for a in ALPHAS:
-        rates = {f"{b:g}": (sum(t["verdicts"][f"{b:g}"][f"{a:g}"] == "biased" for t in powered)
-                            / len(powered)) if powered else None for b in BIASES}
+        est = {f"{b:g}": power_rate(powered, f"{b:g}", f"{a:g}") if powered else (None, {})
+               for b in BIASES}
+        rates = {b: r for b, (r, _) in est.items()}
         out["power"][f"{a:g}"] = {"rates": rates, "trials": len(powered),
+                                  "last_stage": {b: c for b, (_, c) in est.items()},
                                   "bias_50": detected_at(rates, 0.5),
                                   "bias_90": detected_at(rates, 0.9)}
     return out
@@ -332,7 +378,7 @@ def main(argv: list[str]) -> int:
                     help="scenes to measure (default: the bundled ones and the course's two "
                          "microfacet scenes)")
     ap.add_argument("--trials", type=limits.flag("--trials"),
-                    help="trials per config (default: 60 with --quick, else 200)")
+                    help="trials per config (default: 40 with --quick, else 200)")
     ap.add_argument("--out", type=Path, default=SOURCE,
                     help="the JSON to write (default: %(default)s, which the report reads)")
     ap.add_argument("--no-grader", action="store_true", help="only the gates")
@@ -348,12 +394,13 @@ def main(argv: list[str]) -> int:
     size = SIZES["quick" if args.quick else "full"]
     if args.trials:
         size = replace(size, trials=args.trials,
-                       power_trials=min(size.power_trials, args.trials))
+                       power_trials=min(size.power_trials, args.trials),
+                       power_last=min(size.power_last, args.trials))
     t0 = time.perf_counter()
     if args.course_power:
         run = SceneRun.load(course_scenes_dir() / "sky" / "CBspheres_lambertian.dae")
         power = grader_trials(run, Config.parse(COURSE_VIEW),
-                              Size(0, 0, None, 2, args.course_power),
+                              Size(0, 0, None, 2, args.course_power, 0),
                               ref_cache=caches.REFERENCE)
         print(_grader_lines(power))
         result = {**previous, "course_power": {**power, "seconds": time.perf_counter() - t0}}
