@@ -61,10 +61,10 @@ spp 2/60 read as biased (seeds 7400–7459; α = 1%), at half our spp 0/60 (seed
 at a quarter 1/60 (seeds 2600–2659; 13/60 before the grader took the ramp's clipped half's
 ρ̂ from the blocks that never clip and carried that estimate's own error, which moves E[g],
 in the variance: harness.grade `_rho_term`; on fresh seeds 9000–9119, 40/120 → 5/120).  The
-widening keeps the shape of our noise, not the submission's: at 480×360, where the test
-is seven times sharper, a correct render at half our spp of that ramp read as biased,
-±0.5% in the colour channels of the clipped image (one seed; a mean of fewer samples is
-more skewed).
+widening keeps the shape of our noise, not the submission's (a mean of fewer samples is
+more skewed), which shows where the test is sharper: the same ramp at 480×360 (seeds
+9500–9509), correct renders at half our spp read as biased 10 of 10 times before ρ̂'s
+error was carried and 0 of 10 after, at a quarter of our spp 10 and still 5 of 10.
 """
 
 from __future__ import annotations
