@@ -798,18 +798,24 @@ def _traverse(acc, ox, oy, oz, dx, dy, dz, tmin, tmax, shadow, counters):
                     return best_t, best_prim, best_b1, best_b2
         else:
             hits, dists = _slab4(nb, cur, nx, ny, nz, ox, oy, oz, ix, iy, iz, tmin, best_t)
+            if hits != 0 and hits & (hits - 1) == 0:
+                # one child entered (the commonest case): go straight to it, no push
+                j = (hits >> 1) - (hits >> 3)  # 1, 2, 4, 8 → 0, 1, 2, 3
+                cur, cnt = links[cur, 6, j], links[cur, 7, j]
+                continue
             if hits != 0:
-                # the children in the record's order for this octant, farthest first, so
-                # the nearest ends on top; a missed child's entry is overwritten by the
-                # next.  Written out here, not in a helper taking the arrays: passing
-                # arrays into an inlined function can leave reference-count updates here.
+                # the hit children in the record's order for this octant, farthest first,
+                # so the nearest ends on top.  Written out here, not in a helper taking
+                # the arrays: passing arrays into an inlined function can leave
+                # reference-count updates here.
                 perm = orders[cur] >> shift
                 for p in range(3, -1, -1):
                     j = perm >> 2 * p & 3
-                    ref, cnt_j = links[cur, 6, j], links[cur, 7, j]
-                    stack_ref[sp], stack_cnt[sp], stack_t[sp] = ref, cnt_j, dists[j]
-                    _prefetch_child(nb, data, ref, cnt_j)
-                    sp += hits >> j & 1
+                    if hits >> j & 1:
+                        ref, cnt_j = links[cur, 6, j], links[cur, 7, j]
+                        stack_ref[sp], stack_cnt[sp], stack_t[sp] = ref, cnt_j, dists[j]
+                        _prefetch_child(nb, data, ref, cnt_j)
+                        sp += 1
                 sp -= 1  # the nearest hit child, on top, needs no distance check
                 cur, cnt = stack_ref[sp], stack_cnt[sp]
                 continue
