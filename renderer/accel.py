@@ -557,46 +557,68 @@ def _splat(builder: ir.IRBuilder, vec_type: ir.VectorType, x: ir.Value) -> ir.Va
     return vec
 
 
-def _slab_lanes(context, builder, sig, args):
-    """The slab test of _slab4 / _slab4_hits: (entry distances, hit) as <4 x double> and
-    <4 x i1> for the four children of record args[1]."""
-    aryty = sig.args[0]
-    ary = context.make_array(aryty)(context, builder, value=args[0])
+def _plane_loader(context, builder, aryty, ary_value, cur):
+    """A function of a plane index p (an intp ir.Value, 0–5: lo x, y, z, hi x, y, z)
+    giving record `cur`'s four child boxes' plane p: a <4 x float> load widened to
+    <4 x double>."""
+    ary = context.make_array(aryty)(context, builder, value=ary_value)
     shape = cgutils.unpack_tuple(builder, ary.shape)
     strides = cgutils.unpack_tuple(builder, ary.strides)
     intp = context.get_value_type(types.intp)
-
-    def index(k):
-        return context.cast(builder, args[k], sig.args[k], types.intp)
-
-    cur_i = index(1)
-    near = [index(2), index(3), index(4)]
-    far = [builder.sub(ir.Constant(intp, 3 + 2 * a), near[a]) for a in range(3)]
     f4 = ir.VectorType(ir.FloatType(), 4)
     d4 = ir.VectorType(ir.DoubleType(), 4)
 
     def plane(p):
         ptr = cgutils.get_item_pointer2(context, builder, ary.data, shape, strides,
-                                        aryty.layout, [cur_i, p, ir.Constant(intp, 0)])
+                                        aryty.layout, [cur, p, ir.Constant(intp, 0)])
         return builder.fpext(builder.load(ptr, typ=f4, align=4), d4)
+
+    return plane
+
+
+def _slab_from(builder, near, far, inv, tmin, tmax):
+    """The slab test of four boxes given, per axis, (near plane − origin) and (far plane −
+    origin) as <4 x double>, the ray's 1/d (scalars) and its [tmin, tmax]: (padded entry
+    distances, hit) as <4 x double> and <4 x i1>.  The one slab expression of `_slab4`
+    and `_slab4_shadow`."""
+    d4 = ir.VectorType(ir.DoubleType(), 4)
 
     def splat(x):
         return _splat(builder, d4, x)
 
-    org = [splat(args[5]), splat(args[6]), splat(args[7])]
-    inv = [splat(args[8]), splat(args[9]), splat(args[10])]
-    tn = splat(args[11])
+    tn = splat(tmin)
     tf = splat(ir.Constant(ir.DoubleType(), math.inf))
     for a in range(3):
-        t = builder.fmul(builder.fsub(plane(near[a]), org[a]), inv[a])
+        i = splat(inv[a])
+        t = builder.fmul(near[a], i)
         tn = builder.select(builder.fcmp_ordered(">", t, tn), t, tn)
-        t = builder.fmul(builder.fsub(plane(far[a]), org[a]), inv[a])
+        t = builder.fmul(far[a], i)
         tf = builder.select(builder.fcmp_ordered("<", t, tf), t, tf)
     tf = builder.fmul(tf, splat(ir.Constant(ir.DoubleType(), _FAR_PAD)))
-    tmax_v = splat(args[12])
+    tmax_v = splat(tmax)
     tf = builder.select(builder.fcmp_ordered("<", tmax_v, tf), tmax_v, tf)
     tn = builder.fmul(tn, splat(ir.Constant(ir.DoubleType(), _NEAR_PAD)))
     return tn, builder.fcmp_ordered("<=", tn, tf)
+
+
+def _slab_lanes(context, builder, sig, args):
+    """The slab test of _slab4: (entry distances, hit) as <4 x double> and <4 x i1> for
+    the four children of record args[1], each plane loaded by the index the ray's
+    direction picks."""
+    intp = context.get_value_type(types.intp)
+
+    def index(k):
+        return context.cast(builder, args[k], sig.args[k], types.intp)
+
+    plane = _plane_loader(context, builder, sig.args[0], args[0], index(1))
+    d4 = ir.VectorType(ir.DoubleType(), 4)
+    near, far = [], []
+    for a in range(3):
+        org = _splat(builder, d4, args[5 + a])
+        p = index(2 + a)
+        near.append(builder.fsub(plane(p), org))
+        far.append(builder.fsub(plane(builder.sub(ir.Constant(intp, 3 + 2 * a), p)), org))
+    return _slab_from(builder, near, far, args[8:11], args[11], args[12])
 
 
 @intrinsic
@@ -625,25 +647,122 @@ def _slab4(typingctx, nb, cur, nx, ny, nz, ox, oy, oz, ix, iy, iz, tmin, tmax):
 
 
 @intrinsic
-def _slab4_hits(typingctx, nb, cur, nx, ny, nz, ox, oy, oz, ix, iy, iz, tmin, tmax):
-    """`_slab4`'s hit mask alone."""
-    sig = types.int64(nb, cur, nx, ny, nz, ox, oy, oz, ix, iy, iz, tmin, tmax)
+def _slab4_shadow(typingctx, nb, cur, ox, oy, oz, ixs, iys, izs, tmin, tmaxs):
+    """`_slab4`'s hit mask for four rays from one origin (ray r: 1/d = ixs[r], iys[r],
+    izs[r], interval [tmin, tmaxs[r]]), the planes loaded and the origin subtracted once
+    for all four: bits 4r…4r+3 are ray r's child mask, exactly what `_slab4` returns for
+    it alone."""
+    sig = types.int64(nb, cur, ox, oy, oz, ixs, iys, izs, tmin, tmaxs)
 
     def codegen(context, builder, sig, args):
-        hit = _slab_lanes(context, builder, sig, args)[1]
-        return builder.zext(builder.bitcast(hit, ir.IntType(4)), ir.IntType(64))
+        intp = context.get_value_type(types.intp)
+        plane = _plane_loader(context, builder, sig.args[0], args[0],
+                              context.cast(builder, args[1], sig.args[1], types.intp))
+        d4 = ir.VectorType(ir.DoubleType(), 4)
+        lo, hi = [], []
+        for a in range(3):
+            org = _splat(builder, d4, args[2 + a])
+            lo.append(builder.fsub(plane(ir.Constant(intp, a)), org))
+            hi.append(builder.fsub(plane(ir.Constant(intp, 3 + a)), org))
+        i64 = ir.IntType(64)
+        zero = ir.Constant(ir.DoubleType(), 0.0)
+        mask = ir.Constant(i64, 0)
+        for r in range(4):
+            inv = [builder.extract_value(args[5 + a], r) for a in range(3)]
+            near, far = [], []
+            for a in range(3):  # a negative direction enters through the hi plane
+                neg = builder.fcmp_ordered("<", inv[a], zero)
+                near.append(builder.select(neg, hi[a], lo[a]))
+                far.append(builder.select(neg, lo[a], hi[a]))
+            hit = _slab_from(builder, near, far, inv, args[8],
+                             builder.extract_value(args[9], r))[1]
+            bits = builder.zext(builder.bitcast(hit, ir.IntType(4)), i64)
+            mask = builder.or_(mask, builder.shl(bits, ir.Constant(i64, 4 * r)))
+        return mask
 
     return sig, codegen
 
 
-@intrinsic
-def _tri4(typingctx, data, g, ox, oy, oz, dx, dy, dz, tmin, tmax):
-    """Möller–Trumbore of packet g's four triangles, as <4 x double> vector code.
+def _packet_rows(context, builder, aryty, ary_value, g_value, g_type):
+    """The nine rows (v0, e1, e2; x, y, z each) of packet g as <4 x double> loads."""
+    ary = context.make_array(aryty)(context, builder, value=ary_value)
+    shape = cgutils.unpack_tuple(builder, ary.shape)
+    strides = cgutils.unpack_tuple(builder, ary.strides)
+    intp = context.get_value_type(types.intp)
+    g_i = context.cast(builder, g_value, g_type, types.intp)
+    d4 = ir.VectorType(ir.DoubleType(), LANES)
+
+    def row(r):
+        ptr = cgutils.get_item_pointer2(context, builder, ary.data, shape, strides,
+                                        aryty.layout, [g_i, ir.Constant(intp, r),
+                                                       ir.Constant(intp, 0)])
+        return builder.load(builder.bitcast(ptr, d4.as_pointer()), align=8)
+
+    return [row(r) for r in range(9)]
+
+
+def _mt_lanes(builder, rows, origin, rays, tmin):
+    """Möller–Trumbore of a packet's four triangles (rows: `_packet_rows`) against rays
+    from one origin (three scalars), each ray (dx, dy, dz, tmax) scalars: per ray (ok,
+    t, b1, b2), <4 x i1> and three <4 x double>.
 
     Each lane evaluates exactly the expressions of renderer.intersect.ray_triangle, in
     the same order and with the same comparisons (ordered, so that NaN fails them), so a
     lane hits where the scalar test hits, with the same t, b1, b2 bit for bit
     (tests/test_bvh.py checks this).  The scalar test's early exits become one mask.
+    What depends only on the origin (o − v0, its cross product with e1, and t's
+    numerator) is computed once for all the rays."""
+    d4 = ir.VectorType(ir.DoubleType(), LANES)
+
+    def splat(x):
+        return _splat(builder, d4, x)
+
+    mul, sub, add = builder.fmul, builder.fsub, builder.fadd
+
+    def cmp(op, a, b):
+        return builder.fcmp_ordered(op, a, b)
+
+    def dot(ax, ay, az, bx, by, bz):
+        return add(add(mul(ax, bx), mul(ay, by)), mul(az, bz))
+
+    v0x, v0y, v0z, e1x, e1y, e1z, e2x, e2y, e2z = rows
+    ox_, oy_, oz_ = (splat(a) for a in origin)
+    tmin_ = splat(tmin)
+    zero = ir.Constant(d4, [0.0] * LANES)
+    one = ir.Constant(d4, [1.0] * LANES)
+    inf = ir.Constant(d4, [math.inf] * LANES)
+    fabs = cgutils.get_or_insert_function(builder.module, ir.FunctionType(d4, [d4]),
+                                          f"llvm.fabs.v{LANES}f64")
+    tx, ty, tz = sub(ox_, v0x), sub(oy_, v0y), sub(oz_, v0z)
+    qx = sub(mul(ty, e1z), mul(tz, e1y))
+    qy = sub(mul(tz, e1x), mul(tx, e1z))
+    qz = sub(mul(tx, e1y), mul(ty, e1x))
+    t_num = dot(e2x, e2y, e2z, qx, qy, qz)
+    out = []
+    for dx, dy, dz, tmax in rays:
+        dx_, dy_, dz_, tmax_ = splat(dx), splat(dy), splat(dz), splat(tmax)
+        px = sub(mul(dy_, e2z), mul(dz_, e2y))
+        py = sub(mul(dz_, e2x), mul(dx_, e2z))
+        pz = sub(mul(dx_, e2y), mul(dy_, e2x))
+        det = dot(e1x, e1y, e1z, px, py, pz)
+        ok = builder.fcmp_unordered("!=", det, zero)  # the scalar test's `det == 0.0` exit
+        inv = builder.fdiv(one, det)
+        ok = builder.and_(ok, cmp("<", builder.call(fabs, [inv]), inf))
+        b1 = mul(dot(tx, ty, tz, px, py, pz), inv)
+        ok = builder.and_(ok, builder.and_(cmp(">=", b1, zero), cmp("<=", b1, one)))
+        b2 = mul(dot(dx_, dy_, dz_, qx, qy, qz), inv)
+        ok = builder.and_(ok, builder.and_(cmp(">=", b2, zero), cmp("<=", add(b1, b2), one)))
+        t = mul(t_num, inv)
+        ok = builder.and_(ok, builder.and_(cmp(">=", t, tmin_), cmp("<=", t, tmax_)))
+        ok = builder.and_(ok, cmp("<", t, inf))
+        out.append((ok, t, b1, b2))
+    return out
+
+
+@intrinsic
+def _tri4(typingctx, data, g, ox, oy, oz, dx, dy, dz, tmin, tmax):
+    """Möller–Trumbore of packet g's four triangles, as <4 x double> vector code
+    (`_mt_lanes`): lane for lane renderer.intersect.ray_triangle, bit for bit.
     Returns (mask, (t0…t3), (b1 of each lane), (b2 of each lane)): bit j of mask is set
     when lane j hits within [tmin, tmax]; the other lanes' values are meaningless."""
     f64, i64 = types.float64, types.int64
@@ -651,53 +770,9 @@ def _tri4(typingctx, data, g, ox, oy, oz, dx, dy, dz, tmin, tmax):
     sig = types.Tuple((i64, quad, quad, quad))(data, g, ox, oy, oz, dx, dy, dz, tmin, tmax)
 
     def codegen(context, builder, sig, args):
-        aryty = sig.args[0]
-        ary = context.make_array(aryty)(context, builder, value=args[0])
-        shape = cgutils.unpack_tuple(builder, ary.shape)
-        strides = cgutils.unpack_tuple(builder, ary.strides)
-        intp = context.get_value_type(types.intp)
-        g_i = context.cast(builder, args[1], sig.args[1], types.intp)
-        d4 = ir.VectorType(ir.DoubleType(), LANES)
-
-        def row(r):
-            ptr = cgutils.get_item_pointer2(context, builder, ary.data, shape, strides,
-                                            aryty.layout, [g_i, ir.Constant(intp, r),
-                                                           ir.Constant(intp, 0)])
-            return builder.load(builder.bitcast(ptr, d4.as_pointer()), align=8)
-
-        def splat(x):
-            return _splat(builder, d4, x)
-
-        mul, sub, add = builder.fmul, builder.fsub, builder.fadd
-
-        def cmp(op, a, b):
-            return builder.fcmp_ordered(op, a, b)
-
-        v0x, v0y, v0z, e1x, e1y, e1z, e2x, e2y, e2z = (row(r) for r in range(9))
-        ox_, oy_, oz_, dx_, dy_, dz_, tmin_, tmax_ = (splat(a) for a in args[2:])
-        zero = ir.Constant(d4, [0.0] * LANES)
-        one = ir.Constant(d4, [1.0] * LANES)
-        inf = ir.Constant(d4, [math.inf] * LANES)
-        px = sub(mul(dy_, e2z), mul(dz_, e2y))
-        py = sub(mul(dz_, e2x), mul(dx_, e2z))
-        pz = sub(mul(dx_, e2y), mul(dy_, e2x))
-        det = add(add(mul(e1x, px), mul(e1y, py)), mul(e1z, pz))
-        ok = builder.fcmp_unordered("!=", det, zero)  # the scalar test's `det == 0.0` exit
-        inv = builder.fdiv(one, det)
-        fabs = cgutils.get_or_insert_function(builder.module, ir.FunctionType(d4, [d4]),
-                                              f"llvm.fabs.v{LANES}f64")
-        ok = builder.and_(ok, cmp("<", builder.call(fabs, [inv]), inf))
-        tx, ty, tz = sub(ox_, v0x), sub(oy_, v0y), sub(oz_, v0z)
-        b1 = mul(add(add(mul(tx, px), mul(ty, py)), mul(tz, pz)), inv)
-        ok = builder.and_(ok, builder.and_(cmp(">=", b1, zero), cmp("<=", b1, one)))
-        qx = sub(mul(ty, e1z), mul(tz, e1y))
-        qy = sub(mul(tz, e1x), mul(tx, e1z))
-        qz = sub(mul(tx, e1y), mul(ty, e1x))
-        b2 = mul(add(add(mul(dx_, qx), mul(dy_, qy)), mul(dz_, qz)), inv)
-        ok = builder.and_(ok, builder.and_(cmp(">=", b2, zero), cmp("<=", add(b1, b2), one)))
-        t = mul(add(add(mul(e2x, qx), mul(e2y, qy)), mul(e2z, qz)), inv)
-        ok = builder.and_(ok, builder.and_(cmp(">=", t, tmin_), cmp("<=", t, tmax_)))
-        ok = builder.and_(ok, cmp("<", t, inf))
+        rows = _packet_rows(context, builder, sig.args[0], args[0], args[1], sig.args[1])
+        ok, t, b1, b2 = _mt_lanes(builder, rows, args[2:5], [(*args[5:8], args[9])],
+                                  args[8])[0]
         mask = builder.zext(builder.bitcast(ok, ir.IntType(LANES)), ir.IntType(64))
 
         def lanes(v):
@@ -707,6 +782,31 @@ def _tri4(typingctx, data, g, ox, oy, oz, dx, dy, dz, tmin, tmax):
 
         return context.make_tuple(builder, sig.return_type,
                                   [mask, lanes(t), lanes(b1), lanes(b2)])
+
+    return sig, codegen
+
+
+@intrinsic
+def _tri4_shadow(typingctx, data, g, ox, oy, oz, dxs, dys, dzs, tmin, tmaxs):
+    """Whether each of four rays from one origin (ray r: direction dxs[r], dys[r],
+    dzs[r], interval [tmin, tmaxs[r]]) hits any of packet g's four triangles: bit r set
+    when `_tri4` of ray r would return a nonzero mask.  The origin's share of
+    Möller–Trumbore is computed once for the four (`_mt_lanes`)."""
+    sig = types.int64(data, g, ox, oy, oz, dxs, dys, dzs, tmin, tmaxs)
+
+    def codegen(context, builder, sig, args):
+        rows = _packet_rows(context, builder, sig.args[0], args[0], args[1], sig.args[1])
+        rays = [tuple(builder.extract_value(args[k], r) for k in (5, 6, 7, 9))
+                for r in range(4)]
+        i64 = ir.IntType(64)
+        mask = ir.Constant(i64, 0)
+        for r, (ok, _, _, _) in enumerate(_mt_lanes(builder, rows, args[2:5], rays,
+                                                    args[8])):
+            any_lane = builder.icmp_unsigned("!=", builder.bitcast(ok, ir.IntType(LANES)),
+                                             ir.Constant(ir.IntType(LANES), 0))
+            mask = builder.or_(mask, builder.shl(builder.zext(any_lane, i64),
+                                                 ir.Constant(i64, r)))
+        return mask
 
     return sig, codegen
 
@@ -841,18 +941,27 @@ def _ray_mask(hits, j):
 
 
 @njit(cache=True, inline="always")
+def _nibbles(rays):
+    """0xF at bits 4r…4r+3 for each ray r (a bit of `rays`): the mask that keeps the
+    child masks of those rays in `_slab4_shadow`'s result."""
+    return ((rays & 1) | (rays & 2) << 3 | (rays & 4) << 6 | (rays & 8) << 9) * 0xF
+
+
+@njit(cache=True, inline="always")
 def any_hit4(acc, ox, oy, oz, dxs, dys, dzs, tmin, tmaxs, live):
     """Shadow rays from one origin in up to four directions (dxs[r], dys[r], dzs[r]) with
     their own tmax: bit r of the result is set when ray r (a bit of `live`) hits
     anything in [tmin, tmaxs[r]] — `any_hit` of each, exactly.
 
     The rays go down the tree together: a record's children are entered by the rays
-    whose slab test they pass (each child carries that mask on the stack), and a leaf's
-    primitives are tested against each of its live rays.  Testing a ray against a
-    primitive its own traversal would have culled never changes whether it is occluded,
-    and no primitive it hits is culled, so the answer is the single-ray one.  What one
-    shadow ray costs, mostly latency (divisions, the slab test, the stack), is spread
-    over the four."""
+    whose slab test they pass (each child carries that mask on the stack; a record only
+    one child of which is entered goes straight to it), and a leaf's triangle packets
+    are tested against its live rays.  Testing a ray against a primitive its own
+    traversal would have culled never changes whether it is occluded, and no primitive
+    it hits is culled, so the answer is the single-ray one.  What one shadow ray costs,
+    mostly latency (divisions, the slab test, the stack), is spread over the four, and
+    what depends only on the shared origin (a box plane minus the origin; o − v0 and its
+    cross product with e1 in Möller–Trumbore) is computed once for the four."""
     nb, links = acc.node_box, acc.node_link
     data, index, n_tri = acc.prim_data, acc.prim_index, acc.n_tri
     ixs = (_inverse(dxs[0]), _inverse(dxs[1]), _inverse(dxs[2]), _inverse(dxs[3]))
@@ -868,10 +977,8 @@ def any_hit4(acc, ox, oy, oz, dxs, dys, dzs, tmin, tmaxs, live):
         if rays != 0 and cnt >= 0:
             for g in range(cur, cur + cnt):
                 if index[g, 0] < n_tri:
-                    for r in range(4):
-                        if rays >> r & 1 and _tri4(data, g, ox, oy, oz, dxs[r], dys[r],
-                                                   dzs[r], tmin, tmaxs[r])[0] != 0:
-                            hit |= 1 << r
+                    hit |= _tri4_shadow(data, g, ox, oy, oz, dxs, dys, dzs, tmin,
+                                        tmaxs) & rays
                 else:
                     for j in range(LANES):
                         if index[g, j] < 0:
@@ -888,18 +995,18 @@ def any_hit4(acc, ox, oy, oz, dxs, dys, dzs, tmin, tmaxs, live):
             if live & ~hit == 0:
                 return hit
         elif rays != 0:
-            hits = 0
-            for r in range(4):
-                if rays >> r & 1:
-                    hits |= _slab4_hits(nb, cur, 3 if ixs[r] < 0 else 0,
-                                        4 if iys[r] < 0 else 1, 5 if izs[r] < 0 else 2,
-                                        ox, oy, oz, ixs[r], iys[r], izs[r], tmin,
-                                        tmaxs[r]) << 4 * r
+            hits = _slab4_shadow(nb, cur, ox, oy, oz, ixs, iys, izs, tmin, tmaxs) \
+                & _nibbles(rays)
+            entered = (hits | hits >> 4 | hits >> 8 | hits >> 12) & 0xF
+            if entered != 0 and entered & (entered - 1) == 0:
+                j = (entered >> 1) - (entered >> 3)  # 1, 2, 4, 8 → 0, 1, 2, 3
+                cur, cnt, rays = links[cur, 6, j], links[cur, 7, j], _ray_mask(hits, j)
+                continue
             for j in range(4):
-                m = _ray_mask(hits, j)
-                ref, cnt_j = links[cur, 6, j], links[cur, 7, j]
-                stack_ref[sp], stack_cnt[sp], stack_rays[sp] = ref, cnt_j, m
-                sp += m != 0
+                if entered >> j & 1:
+                    stack_ref[sp], stack_cnt[sp] = links[cur, 6, j], links[cur, 7, j]
+                    stack_rays[sp] = _ray_mask(hits, j)
+                    sp += 1
         if sp == 0:
             return hit
         sp -= 1
