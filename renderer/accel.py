@@ -11,17 +11,19 @@ Build (`build_accel`) runs in numba over per-primitive boxes; three split rules:
 No leaf holds more than `max_leaf_size` primitives (the homework's rule stops exactly
 there); SAH also splits a smaller node when its cost model says that pays, which keeps
 far-apart primitives (a Cornell box's floor and ceiling) out of one leaf.  The binary tree
-the rule builds is then collapsed into a 4-wide one for traversal (each record opens its
-largest interior children until it has four), stored as 128-byte records holding the
-four child boxes in float32 (rounded outwards, so they still contain their primitives)
-next to the child links.  Traversal tests the four boxes at once with explicit
-<4 x double> vector code and visits the hit children front to back in an order fixed at
-build time for each of the ray direction's eight octants (`node_order`): the split axes
-of the three binary nodes a record replaced decide it, as a binary BVH's traversal takes
-the near child first.  On CBbunny that traced 1.12–1.15× the rays per second of sorting
-the hit children by entry distance at every record (the ranking and its scattered
-stores were a quarter of the traversal's samples); the distances still cull pending
-nodes beyond the closest hit.
+the rule builds is then collapsed into a WIDTH-wide (8) one for traversal (each record
+opens its largest interior children until it has eight), stored as 256-byte records
+holding the eight child boxes in float32 (rounded outwards, so they still contain their
+primitives) next to the child links.  Traversal tests the eight boxes at once with
+explicit <8 x double> vector code and visits the hit children front to back in an order
+fixed at build time for each of the ray direction's eight octants (`node_order`): the
+split axes of the binary nodes a record replaced decide it, as a binary BVH's traversal
+takes the near child first.  On CBbunny that traced 1.12–1.15× the rays per second of
+sorting the hit children by entry distance at every record (4-wide then; the ranking and
+its scattered stores were a quarter of the traversal's samples); the distances still
+cull pending nodes beyond the closest hit.  Eight-wide records traced 1.04–1.15× the
+rays per second of four-wide ones on CBbunny and cornell_blob (one thread, loaded
+machine), the same hits.
 
 Primitive ids are 0..T−1 for the scene's triangles (Scene.tri_* order) and T..T+S−1 for its
 spheres.  A leaf's primitives are re-stored next to each other as *packets* of `LANES`,
@@ -59,7 +61,10 @@ from renderer.scene import Scene
 
 MAX_DEPTH = 64  # the build never makes a deeper binary tree
 LANES = 4  # primitives per packet
-STACK = 3 * MAX_DEPTH + 8  # traversal stack: ≤ 3 pending siblings per level, + 4 spare
+WIDTH = 8  # children per record of the collapsed tree
+RANK_BITS = WIDTH.bit_length() - 1  # bits of one child slot in node_order
+# traversal stack: ≤ WIDTH − 1 pending siblings per record level, + 8 spare
+STACK = (WIDTH - 1) * MAX_DEPTH + 8
 SAH_BINS = 32
 # SAH cost of visiting a node, in units of one primitive test, for deciding whether a
 # node of at most max_leaf_size primitives is worth splitting (2 measured fastest of
@@ -84,16 +89,16 @@ class Accel(NamedTuple):
     prim_slot: int32 (P,) where primitive id p is stored: packet·LANES + lane.
     tri_normals: float64 (T,9) per-corner unit normals n0, n1, n2 by triangle id.
     material: int32 (P,) material id by primitive id.
-    node_box: float32 (R,8,4), one 128-byte record per 4-wide node: planes 0–5 (lo x, y,
-    z, hi x, y, z) of its four children's boxes, rounded outwards; an unused child has
-    an empty box (lo = +inf, hi = −inf).  node_link: int32 (R,8,4), the same memory:
-    [r, 6, j] is child j's record (or its leaf's first packet), [r, 7, j] is −1 for a
-    record or the leaf's packet count.  Record 0 is the root.  node_order: int64 (R,),
-    for each direction octant o (bit a set when the ray goes the negative way along axis
-    a) the record's child slots front to back, 2 bits each, slot of rank p at bit
-    8·o + 2·p.
+    node_box: float32 (R,8,WIDTH), one record of 32·WIDTH bytes per WIDTH-wide node:
+    planes 0–5 (lo x, y, z, hi x, y, z) of its children's boxes, rounded outwards; an
+    unused child has an empty box (lo = +inf, hi = −inf).  node_link: int32
+    (R,8,WIDTH), the same memory: [r, 6, j] is child j's record (or its leaf's first
+    packet), [r, 7, j] is −1 for a record or the leaf's packet count.  Record 0 is the
+    root.  node_order: int32 (R,8), [r, o] for direction octant o (bit a set when the
+    ray goes the negative way along axis a): the record's child slots front to back,
+    RANK_BITS each, the slot of rank p at bit RANK_BITS·p.
     n_tri: T.  n_nodes, depth: nodes and levels below the root of the binary tree the
-    split rule built (the 4-wide records are that tree collapsed).
+    split rule built (the records are that tree collapsed).
     """
 
     prim_data: np.ndarray
@@ -350,7 +355,7 @@ def _split_keys(keys, depth, lo, hi, bounds, c):
         d = (bounds[c + 1, a] + bounds[c + 1, 3 + a]) - (bounds[c, a] + bounds[c, 3 + a])
         if abs(d) > gap:
             axis, gap, ahead = a, abs(d), d
-    bit = 1 << (2 - depth[lo])
+    bit = 1 << (WIDTH - 2 - depth[lo])  # a slot is opened at most WIDTH − 2 times
     for octant in range(8):
         # c is the farther one when c + 1 lies ahead along the axis and the ray goes
         # the negative way, or the other way round
@@ -362,40 +367,39 @@ def _split_keys(keys, depth, lo, hi, bounds, c):
 
 
 @njit(cache=True)
-def _octant_orders(keys, nk):
-    """The record's child slots in front-to-back order for each direction octant: slot
-    of rank p (2 bits) at bit 8·octant + 2·p; unused slots (nk…3) rank last."""
-    packed = 0
+def _octant_orders(keys, nk, out):
+    """out[octant] = the record's child slots in front-to-back order for that direction
+    octant: the slot of rank p (RANK_BITS bits) at bit RANK_BITS·p; unused slots
+    (nk…WIDTH − 1) rank last."""
     for octant in range(8):
         rank = 0
         for j in range(nk):
             p = 0
             for i in range(nk):
                 p += keys[i, octant] < keys[j, octant]
-            rank |= j << 2 * p
-        for j in range(nk, 4):
-            rank |= j << 2 * j
-        packed |= rank << 8 * octant
-    return packed
+            rank |= j << RANK_BITS * p
+        for j in range(nk, WIDTH):
+            rank |= j << RANK_BITS * j
+        out[octant] = rank
 
 
 @njit(cache=True)
 def _collapse(bounds, child, count, box, link, order):
-    """Turn the binary tree into a 4-wide one: each record takes a node's children and
-    keeps opening its largest interior child until it has four.  order[r] gets record
-    r's child orders by direction octant (`_octant_orders`).  Returns the number of
+    """Turn the binary tree into a WIDTH-wide one: each record takes a node's children
+    and keeps opening its largest interior child until it has WIDTH.  order[r] gets
+    record r's child orders by direction octant (`_octant_orders`).  Returns the number of
     records.  Unused child slots get an empty box (lo = +inf, hi = −inf: never hit)."""
     box[:, :3] = np.inf
     box[:, 3:6] = -np.inf
     link[:, 6:] = 0
     if count[0] >= 0:  # the root is a leaf
         _set_child(box, link, 0, 0, bounds, 0, child[0], count[0])
-        order[0] = _octant_orders(np.zeros((4, 8), np.int64), 1)
+        _octant_orders(np.zeros((WIDTH, 8), np.int64), 1, order[0])
         return 1
-    kids = np.empty(4, np.int64)
-    keys = np.empty((4, 8), np.int64)
-    depth = np.empty(4, np.int64)
-    stack = np.empty((3 * MAX_DEPTH + 4, 2), np.int64)  # (binary node, record)
+    kids = np.empty(WIDTH, np.int64)
+    keys = np.empty((WIDTH, 8), np.int64)
+    depth = np.empty(WIDTH, np.int64)
+    stack = np.empty(((WIDTH - 1) * MAX_DEPTH + 4, 2), np.int64)  # (binary node, record)
     stack[0] = (0, 0)
     sp, n_rec = 1, 1
     while sp > 0:
@@ -406,7 +410,7 @@ def _collapse(bounds, child, count, box, link, order):
         depth[0] = 0
         _split_keys(keys, depth, 0, 1, bounds, child[b])
         nk = 2
-        while nk < 4:
+        while nk < WIDTH:
             best, best_area = -1, -1.0
             for j in range(nk):
                 k = kids[j]
@@ -421,7 +425,7 @@ def _collapse(bounds, child, count, box, link, order):
             kids[best], kids[nk] = child[k], child[k] + 1
             _split_keys(keys, depth, best, nk, bounds, child[k])
             nk += 1
-        order[rec] = _octant_orders(keys, nk)
+        _octant_orders(keys, nk, order[rec])
         for j in range(nk):
             k = kids[j]
             if count[k] >= 0:
@@ -505,9 +509,9 @@ def build_accel(scene: Scene, method: str = "sah", max_leaf_size: int = 4) -> Ac
     index = np.full((max(n_packets, 1), LANES), -1, np.int32)
     slot = np.empty(order.shape[0], np.int32)
     _pack(order, child, count, n_tri, data, packets, index, slot)
-    box = _aligned((max(bounds.shape[0] // 2, 1), 8, 4), np.float32)  # 2 cache lines each
+    box = _aligned((max(bounds.shape[0] // 2, 1), 8, WIDTH), np.float32)  # 32·WIDTH bytes
     link = box.view(np.int32)
-    octant_order = np.empty(box.shape[0], np.int64)
+    octant_order = np.empty((box.shape[0], 8), np.int32)
     n_rec = _collapse(bounds, child, count, box, link, octant_order)
     return Accel(
         prim_data=packets[:n_packets],
@@ -559,32 +563,32 @@ def _splat(builder: ir.IRBuilder, vec_type: ir.VectorType, x: ir.Value) -> ir.Va
 
 def _plane_loader(context, builder, aryty, ary_value, cur):
     """A function of a plane index p (an intp ir.Value, 0–5: lo x, y, z, hi x, y, z)
-    giving record `cur`'s four child boxes' plane p: a <4 x float> load widened to
-    <4 x double>."""
+    giving record `cur`'s WIDTH child boxes' plane p: a <WIDTH x float> load widened to
+    <WIDTH x double>."""
     ary = context.make_array(aryty)(context, builder, value=ary_value)
     shape = cgutils.unpack_tuple(builder, ary.shape)
     strides = cgutils.unpack_tuple(builder, ary.strides)
     intp = context.get_value_type(types.intp)
-    f4 = ir.VectorType(ir.FloatType(), 4)
-    d4 = ir.VectorType(ir.DoubleType(), 4)
+    fw = ir.VectorType(ir.FloatType(), WIDTH)
+    dw = ir.VectorType(ir.DoubleType(), WIDTH)
 
     def plane(p):
         ptr = cgutils.get_item_pointer2(context, builder, ary.data, shape, strides,
                                         aryty.layout, [cur, p, ir.Constant(intp, 0)])
-        return builder.fpext(builder.load(ptr, typ=f4, align=4), d4)
+        return builder.fpext(builder.load(ptr, typ=fw, align=4), dw)
 
     return plane
 
 
 def _slab_from(builder, near, far, inv, tmin, tmax):
-    """The slab test of four boxes given, per axis, (near plane − origin) and (far plane −
-    origin) as <4 x double>, the ray's 1/d (scalars) and its [tmin, tmax]: (padded entry
-    distances, hit) as <4 x double> and <4 x i1>.  The one slab expression of `_slab4`
-    and `_slab4_shadow`."""
-    d4 = ir.VectorType(ir.DoubleType(), 4)
+    """The slab test of a record's WIDTH boxes given, per axis, (near plane − origin) and
+    (far plane − origin) as <WIDTH x double>, the ray's 1/d (scalars) and its [tmin,
+    tmax]: (padded entry distances, hit) as <WIDTH x double> and <WIDTH x i1>.  The one
+    slab expression of `_slab` and `_slab_shadow`."""
+    dw = ir.VectorType(ir.DoubleType(), WIDTH)
 
     def splat(x):
-        return _splat(builder, d4, x)
+        return _splat(builder, dw, x)
 
     tn = splat(tmin)
     tf = splat(ir.Constant(ir.DoubleType(), math.inf))
@@ -601,56 +605,55 @@ def _slab_from(builder, near, far, inv, tmin, tmax):
     return tn, builder.fcmp_ordered("<=", tn, tf)
 
 
-def _slab_lanes(context, builder, sig, args):
-    """The slab test of _slab4: (entry distances, hit) as <4 x double> and <4 x i1> for
-    the four children of record args[1], each plane loaded by the index the ray's
-    direction picks."""
-    intp = context.get_value_type(types.intp)
-
-    def index(k):
-        return context.cast(builder, args[k], sig.args[k], types.intp)
-
-    plane = _plane_loader(context, builder, sig.args[0], args[0], index(1))
-    d4 = ir.VectorType(ir.DoubleType(), 4)
-    near, far = [], []
-    for a in range(3):
-        org = _splat(builder, d4, args[5 + a])
-        p = index(2 + a)
-        near.append(builder.fsub(plane(p), org))
-        far.append(builder.fsub(plane(builder.sub(ir.Constant(intp, 3 + 2 * a), p)), org))
-    return _slab_from(builder, near, far, args[8:11], args[11], args[12])
+def _mask_bits(builder, hit):
+    """A <WIDTH x i1> as an int64 with lane j at bit j."""
+    return builder.zext(builder.bitcast(hit, ir.IntType(WIDTH)), ir.IntType(64))
 
 
 @intrinsic
-def _slab4(typingctx, nb, cur, nx, ny, nz, ox, oy, oz, ix, iy, iz, tmin, tmax):
-    """Slab test of the four children of record `cur`, as 4-wide vector code.
+def _slab(typingctx, nb, cur, nx, ny, nz, ox, oy, oz, ix, iy, iz, tmin, tmax):
+    """Slab test of the WIDTH children of record `cur`, as vector code.
 
-    numba leaves LLVM's SLP vectorizer off (it has miscompiled), so the four boxes are
-    tested with explicit <4 x double> instructions: each plane is one <4 x float> load,
+    numba leaves LLVM's SLP vectorizer off (it has miscompiled), so the boxes are tested
+    with explicit <WIDTH x double> instructions: each plane is one <WIDTH x float> load,
     widened to double.  nx, ny, nz are the planes (0–5: lo x, y, z, hi x, y, z) the ray
     enters through.  Per lane this computes exactly what the scalar slab test would,
     including the NaN rule: a NaN slab distance (the ray in a slab's plane, 0·inf) loses
     every comparison and so is ignored, which only makes the test conservative; the
-    entry distance is padded by _NEAR_PAD.  Returns (hit mask, entry distances
-    (t0, t1, t2, t3)): bit j is set when the ray enters child j's box."""
-    sig = types.Tuple((types.int64, types.UniTuple(types.float64, 4)))(
+    entry distance is padded by _NEAR_PAD.  Returns (hit mask, entry distances, a
+    WIDTH-tuple): bit j is set when the ray enters child j's box."""
+    sig = types.Tuple((types.int64, types.UniTuple(types.float64, WIDTH)))(
         nb, cur, nx, ny, nz, ox, oy, oz, ix, iy, iz, tmin, tmax)
 
     def codegen(context, builder, sig, args):
-        tn, hit = _slab_lanes(context, builder, sig, args)
-        mask = builder.zext(builder.bitcast(hit, ir.IntType(4)), ir.IntType(64))
-        dists = [builder.extract_element(tn, ir.Constant(ir.IntType(32), j)) for j in range(4)]
-        return context.make_tuple(builder, sig.return_type,
-                                  [mask, context.make_tuple(builder, sig.return_type[1], dists)])
+        intp = context.get_value_type(types.intp)
+
+        def index(k):
+            return context.cast(builder, args[k], sig.args[k], types.intp)
+
+        plane = _plane_loader(context, builder, sig.args[0], args[0], index(1))
+        dw = ir.VectorType(ir.DoubleType(), WIDTH)
+        near, far = [], []
+        for a in range(3):
+            org = _splat(builder, dw, args[5 + a])
+            p = index(2 + a)
+            near.append(builder.fsub(plane(p), org))
+            far.append(builder.fsub(plane(builder.sub(ir.Constant(intp, 3 + 2 * a), p)),
+                                    org))
+        tn, hit = _slab_from(builder, near, far, args[8:11], args[11], args[12])
+        dists = [builder.extract_element(tn, ir.Constant(ir.IntType(32), j))
+                 for j in range(WIDTH)]
+        return context.make_tuple(builder, sig.return_type, [
+            _mask_bits(builder, hit), context.make_tuple(builder, sig.return_type[1], dists)])
 
     return sig, codegen
 
 
 @intrinsic
-def _slab4_shadow(typingctx, nb, cur, ox, oy, oz, ixs, iys, izs, tmin, tmaxs):
-    """`_slab4`'s hit mask for four rays from one origin (ray r: 1/d = ixs[r], iys[r],
+def _slab_shadow(typingctx, nb, cur, ox, oy, oz, ixs, iys, izs, tmin, tmaxs):
+    """`_slab`'s hit mask for four rays from one origin (ray r: 1/d = ixs[r], iys[r],
     izs[r], interval [tmin, tmaxs[r]]), the planes loaded and the origin subtracted once
-    for all four: bits 4r…4r+3 are ray r's child mask, exactly what `_slab4` returns for
+    for all four: bits WIDTH·r… are ray r's child mask, exactly what `_slab` returns for
     it alone."""
     sig = types.int64(nb, cur, ox, oy, oz, ixs, iys, izs, tmin, tmaxs)
 
@@ -658,10 +661,10 @@ def _slab4_shadow(typingctx, nb, cur, ox, oy, oz, ixs, iys, izs, tmin, tmaxs):
         intp = context.get_value_type(types.intp)
         plane = _plane_loader(context, builder, sig.args[0], args[0],
                               context.cast(builder, args[1], sig.args[1], types.intp))
-        d4 = ir.VectorType(ir.DoubleType(), 4)
+        dw = ir.VectorType(ir.DoubleType(), WIDTH)
         lo, hi = [], []
         for a in range(3):
-            org = _splat(builder, d4, args[2 + a])
+            org = _splat(builder, dw, args[2 + a])
             lo.append(builder.fsub(plane(ir.Constant(intp, a)), org))
             hi.append(builder.fsub(plane(ir.Constant(intp, 3 + a)), org))
         i64 = ir.IntType(64)
@@ -676,9 +679,24 @@ def _slab4_shadow(typingctx, nb, cur, ox, oy, oz, ixs, iys, izs, tmin, tmaxs):
                 far.append(builder.select(neg, lo[a], hi[a]))
             hit = _slab_from(builder, near, far, inv, args[8],
                              builder.extract_value(args[9], r))[1]
-            bits = builder.zext(builder.bitcast(hit, ir.IntType(4)), i64)
-            mask = builder.or_(mask, builder.shl(bits, ir.Constant(i64, 4 * r)))
+            mask = builder.or_(mask, builder.shl(_mask_bits(builder, hit),
+                                                 ir.Constant(i64, WIDTH * r)))
         return mask
+
+    return sig, codegen
+
+
+@intrinsic
+def _lowest_bit(typingctx, x):
+    """The index of x's lowest set bit (x ≠ 0), as one instruction (tzcnt)."""
+    sig = types.int64(x)
+
+    def codegen(context, builder, sig, args):
+        i64 = ir.IntType(64)
+        v = context.cast(builder, args[0], sig.args[0], types.int64)
+        fn = cgutils.get_or_insert_function(
+            builder.module, ir.FunctionType(i64, [i64, ir.IntType(1)]), "llvm.cttz.i64")
+        return builder.call(fn, [v, ir.Constant(ir.IntType(1), 1)])
 
     return sig, codegen
 
@@ -814,8 +832,9 @@ def _tri4_shadow(typingctx, data, g, ox, oy, oz, dxs, dys, dzs, tmin, tmaxs):
 @intrinsic
 def _prefetch_child(typingctx, nb, data, ref, cnt):
     """Ask the cache for a pushed child: record `ref` of nb when cnt < 0, else packet `ref`
-    of data (two cache lines either way), so it is on its way from memory while nearer
-    nodes are visited.  Branch-free, and a hint only: it never faults."""
+    of data (the record's 32·WIDTH bytes, as many of the packet's), so it is on its way
+    from memory while nearer nodes are visited.  Branch-free, and a hint only: it never
+    faults."""
     def codegen(context, builder, sig, args):
         intp = context.get_value_type(types.intp)
 
@@ -830,7 +849,7 @@ def _prefetch_child(typingctx, nb, data, ref, cnt):
         i32 = ir.IntType(32)
         fnty = ir.FunctionType(ir.VoidType(), [ir.PointerType(), i32, i32, i32])
         fn = cgutils.get_or_insert_function(builder.module, fnty, "llvm.prefetch.p0")
-        for offset in (0, 64):
+        for offset in range(0, 32 * WIDTH, 64):  # a record's lines; a packet's first
             ptr = builder.inttoptr(builder.add(addr, ir.Constant(intp, offset)),
                                    ir.PointerType())
             builder.call(fn, [ptr, ir.Constant(i32, 0), ir.Constant(i32, 3),
@@ -854,7 +873,7 @@ def _traverse(acc, ox, oy, oz, dx, dy, dz, tmin, tmax, shadow, counters):
     nb, links, orders = acc.node_box, acc.node_link, acc.node_order
     data, index, n_tri = acc.prim_data, acc.prim_index, acc.n_tri
     ix, iy, iz = _inverse(dx), _inverse(dy), _inverse(dz)
-    shift = 8 * ((ix < 0) | (iy < 0) << 1 | (iz < 0) << 2)
+    octant = (ix < 0) | (iy < 0) << 1 | (iz < 0) << 2
     # columns of the near planes (lo for a positive direction, hi for a negative one)
     nx = 3 if ix < 0 else 0
     ny = 4 if iy < 0 else 1
@@ -897,10 +916,10 @@ def _traverse(acc, ox, oy, oz, dx, dy, dz, tmin, tmax, shadow, counters):
                 if shadow and best_prim >= 0:
                     return best_t, best_prim, best_b1, best_b2
         else:
-            hits, dists = _slab4(nb, cur, nx, ny, nz, ox, oy, oz, ix, iy, iz, tmin, best_t)
+            hits, dists = _slab(nb, cur, nx, ny, nz, ox, oy, oz, ix, iy, iz, tmin, best_t)
             if hits != 0 and hits & (hits - 1) == 0:
                 # one child entered (the commonest case): go straight to it, no push
-                j = (hits >> 1) - (hits >> 3)  # 1, 2, 4, 8 → 0, 1, 2, 3
+                j = _lowest_bit(hits)
                 cur, cnt = links[cur, 6, j], links[cur, 7, j]
                 continue
             if hits != 0:
@@ -908,9 +927,9 @@ def _traverse(acc, ox, oy, oz, dx, dy, dz, tmin, tmax, shadow, counters):
                 # so the nearest ends on top.  Written out here, not in a helper taking
                 # the arrays: passing arrays into an inlined function can leave
                 # reference-count updates here.
-                perm = orders[cur] >> shift
-                for p in range(3, -1, -1):
-                    j = perm >> 2 * p & 3
+                perm = orders[cur, octant]
+                for p in range(WIDTH - 1, -1, -1):
+                    j = perm >> RANK_BITS * p & (WIDTH - 1)
                     if hits >> j & 1:
                         ref, cnt_j = links[cur, 6, j], links[cur, 7, j]
                         stack_ref[sp], stack_cnt[sp], stack_t[sp] = ref, cnt_j, dists[j]
@@ -932,19 +951,24 @@ def _traverse(acc, ox, oy, oz, dx, dy, dz, tmin, tmax, shadow, counters):
     return best_t, best_prim, best_b1, best_b2
 
 
+_CHILDREN = (1 << WIDTH) - 1  # a record's child mask with every child set
+_RAY_BITS = 1 | 1 << WIDTH | 1 << 2 * WIDTH | 1 << 3 * WIDTH  # bit 0 of each ray's mask
+
+
 @njit(cache=True, inline="always")
 def _ray_mask(hits, j):
-    """Bit r set when bit j of ray r's 4-bit child mask is set (hits = ray r's mask at
-    bits 4r…4r+3): the rays that enter child j."""
-    x = hits >> j & 0x1111
-    return (x | x >> 3 | x >> 6 | x >> 9) & 0xF
+    """Bit r set when bit j of ray r's child mask is set (hits = ray r's mask at bits
+    WIDTH·r…, as `_slab_shadow` returns them): the rays that enter child j."""
+    x = hits >> j & _RAY_BITS
+    return (x | x >> (WIDTH - 1) | x >> 2 * (WIDTH - 1) | x >> 3 * (WIDTH - 1)) & 0xF
 
 
 @njit(cache=True, inline="always")
-def _nibbles(rays):
-    """0xF at bits 4r…4r+3 for each ray r (a bit of `rays`): the mask that keeps the
-    child masks of those rays in `_slab4_shadow`'s result."""
-    return ((rays & 1) | (rays & 2) << 3 | (rays & 4) << 6 | (rays & 8) << 9) * 0xF
+def _ray_fields(rays):
+    """Every child bit of each ray r (a bit of `rays`): the mask that keeps the child
+    masks of those rays in `_slab_shadow`'s result."""
+    return ((rays & 1) | (rays & 2) << (WIDTH - 1) | (rays & 4) << 2 * (WIDTH - 1)
+            | (rays & 8) << 3 * (WIDTH - 1)) * _CHILDREN
 
 
 @njit(cache=True, inline="always")
@@ -995,14 +1019,15 @@ def any_hit4(acc, ox, oy, oz, dxs, dys, dzs, tmin, tmaxs, live):
             if live & ~hit == 0:
                 return hit
         elif rays != 0:
-            hits = _slab4_shadow(nb, cur, ox, oy, oz, ixs, iys, izs, tmin, tmaxs) \
-                & _nibbles(rays)
-            entered = (hits | hits >> 4 | hits >> 8 | hits >> 12) & 0xF
+            hits = _slab_shadow(nb, cur, ox, oy, oz, ixs, iys, izs, tmin, tmaxs) \
+                & _ray_fields(rays)
+            entered = (hits | hits >> WIDTH | hits >> 2 * WIDTH | hits >> 3 * WIDTH) \
+                & _CHILDREN
             if entered != 0 and entered & (entered - 1) == 0:
-                j = (entered >> 1) - (entered >> 3)  # 1, 2, 4, 8 → 0, 1, 2, 3
+                j = _lowest_bit(entered)
                 cur, cnt, rays = links[cur, 6, j], links[cur, 7, j], _ray_mask(hits, j)
                 continue
-            for j in range(4):
+            for j in range(WIDTH):
                 if entered >> j & 1:
                     stack_ref[sp], stack_cnt[sp] = links[cur, 6, j], links[cur, 7, j]
                     stack_rays[sp] = _ray_mask(hits, j)
