@@ -2,16 +2,18 @@
 
 Default: CBspheres_lambertian at 480×360, `-s 64 -l 4 -m 5`, ours against Mitsuba 3's
 `path` integrator (max_depth 6) in its `llvm_ad_rgb` variant on the same scene export
-and camera.  Both sides are timed twice in this process: the first render includes the
-JIT (numba compiling or loading its cache; Dr.Jit tracing and compiling its kernel), the
-second is warm.  The ratios compare like with like, in wall time and in CPU seconds (the
-latter barely moves when other processes share the cores).  The CS184 staff binary's figure for
+and camera.  Both sides are timed 1 + `--repeat` times in this process: the first render
+includes the JIT (numba compiling or loading its cache; Dr.Jit tracing and compiling its
+kernel), the best of the others (wall and CPU seconds each) is warm.  The ratios compare
+like with like, in wall time and in CPU seconds (the latter barely moves when other
+processes share the cores).  The CS184 staff binary's figure for
 the same settings (42 s on 2 threads, measured on this kind of machine) is printed for
 reference.
 """
 
 from __future__ import annotations
 
+import math
 import statistics
 import time
 from collections.abc import Sequence
@@ -23,7 +25,7 @@ from harness import jsonio
 from harness.mitsuba import import_mitsuba
 from harness.mitsuba.export import load_scene
 from harness.plan import reference_scene
-from renderer import collada
+from renderer import collada, limits
 from renderer.accel import build_accel
 from renderer.camera import Camera, place
 from renderer.cli import ArgumentParser, run_cli
@@ -42,15 +44,25 @@ def default_scene() -> Path:
     return course_scenes_dir() / "sky" / "CBspheres_lambertian.dae"
 
 
-def bench_ours(scene, config: Config) -> dict:
+def _timed(out: dict, k: int, start: float, cpu: float) -> None:
+    """Record run k (0 = cold) begun at (start, cpu): cold_s, cold_cpu_s for the first,
+    the least warm_s and warm_cpu_s over the others."""
+    wall, cpu = time.perf_counter() - start, time.process_time() - cpu
+    if k == 0:
+        out["cold_s"], out["cold_cpu_s"] = wall, cpu
+    else:
+        out["warm_s"] = min(out.get("warm_s", math.inf), wall)
+        out["warm_cpu_s"] = min(out.get("warm_cpu_s", math.inf), cpu)
+
+
+def bench_ours(scene, config: Config, repeat: int) -> dict:
     camera = place(scene, config.width, config.height)
-    out = {}
-    for label in ("cold", "warm"):
+    out = {"repeat": repeat}
+    for k in range(1 + repeat):
         start, cpu = time.perf_counter(), time.process_time()
         acc = build_accel(scene)
         result = render(scene, config, accel=acc, camera=camera)
-        out[f"{label}_s"] = time.perf_counter() - start
-        out[f"{label}_cpu_s"] = time.process_time() - cpu
+        _timed(out, k, start, cpu)
     out["render_s"] = result.stats["seconds"]
     out["mrays_per_s"] = result.stats["mrays_per_s"]
     out["rays"] = (result.stats["camera_rays"] + result.stats["shadow_rays"]
@@ -59,18 +71,17 @@ def bench_ours(scene, config: Config) -> dict:
     return out
 
 
-def bench_mitsuba(scene, config: Config) -> dict:
+def bench_mitsuba(scene, config: Config, repeat: int) -> dict:
     mi = import_mitsuba()
     camera = place(scene, config.width, config.height)
-    out = {"variant": mi.variant()}
+    out = {"variant": mi.variant(), "repeat": repeat}
     start = time.perf_counter()
     mi_scene = load_scene(scene, camera, max_depth=config.max_depth, spp=config.spp)
     out["load_s"] = time.perf_counter() - start
-    for label, seed in (("cold", 0), ("warm", 1)):
+    for seed in range(1 + repeat):
         start, cpu = time.perf_counter(), time.process_time()
         image = np.asarray(mi.render(mi_scene, spp=config.spp, seed=seed))  # forces eval
-        out[f"{label}_s"] = time.perf_counter() - start
-        out[f"{label}_cpu_s"] = time.process_time() - cpu
+        _timed(out, seed, start, cpu)
         mean = float(image[..., :3].mean())
     out["mean"] = mean
     return out
@@ -112,11 +123,13 @@ def series_seconds(scene: Scene, camera: Camera, config: Config, spps: Sequence[
 
 def report(config: Config, scene_path: Path, ours: dict, mits: dict | None) -> str:
     lines = [f"render bench: {printable(scene_path.name)} {config}"]
-    lines.append(f"  ours     first render (incl. JIT) {ours['cold_s']:7.2f} s   warm "
+    lines.append(f"  ours     first render (incl. JIT) {ours['cold_s']:7.2f} s   warm (best "
+                 f"of {ours['repeat']}) "
                  f"{ours['warm_s']:7.2f} s   {ours['rays'] / 1e6:.1f} M rays, "
                  f"{ours['mrays_per_s']:.2f} M rays/s")
     if mits:
-        lines.append(f"  mitsuba  first render (incl. JIT) {mits['cold_s']:7.2f} s   warm "
+        lines.append(f"  mitsuba  first render (incl. JIT) {mits['cold_s']:7.2f} s   warm (best "
+                     f"of {mits['repeat']}) "
                      f"{mits['warm_s']:7.2f} s   ({mits['variant']}, path max_depth "
                      f"{config.max_depth + 1}; scene load {mits['load_s']:.2f} s)")
         lines.append(f"  ratio ours/mitsuba: warm {ours['warm_s'] / mits['warm_s']:.2f}×, "
@@ -135,6 +148,8 @@ def main(argv: list[str]) -> int:
                        description=__doc__.split("\n\n")[0])
     p.add_argument("scene", nargs="?", help="scene (default: CBspheres_lambertian)")
     p.add_argument("--flags", default=DEFAULT_FLAGS, help=f"CS184 flags [{DEFAULT_FLAGS}]")
+    p.add_argument("--repeat", type=limits.flag("--repeat"), default=3,
+                   help="warm renders per side after the first, best kept [3]")
     p.add_argument("--no-mitsuba", action="store_true", help="time only our renderer")
     p.add_argument("--json", help="also write the figures as JSON here")
     args = p.parse_args(argv)
@@ -144,8 +159,8 @@ def main(argv: list[str]) -> int:
                         path=str(scene_path))
     config = Config.parse(args.flags)
     scene = collada.load(scene_path)
-    ours = bench_ours(scene, config)
-    mits = None if args.no_mitsuba else bench_mitsuba(scene, config)
+    ours = bench_ours(scene, config, args.repeat)
+    mits = None if args.no_mitsuba else bench_mitsuba(scene, config, args.repeat)
     print(report(config, scene_path, ours, mits))
     if args.json:
         write_text(args.json, jsonio.dumps({"scene": str(scene_path), "config": str(config),
