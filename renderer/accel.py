@@ -384,14 +384,23 @@ def _octant_orders(keys, nk, out):
 
 
 @njit(cache=True)
+def _clear_record(box, link, rec):
+    """Record rec with every child slot unused: empty boxes, zero links."""
+    box[rec, :3] = np.inf
+    box[rec, 3:6] = -np.inf
+    link[rec, 6:] = 0
+
+
+@njit(cache=True)
 def _collapse(bounds, child, count, box, link, order):
     """Turn the binary tree into a WIDTH-wide one: each record takes a node's children
     and keeps opening its largest interior child until it has WIDTH.  order[r] gets
     record r's child orders by direction octant (`_octant_orders`).  Returns the number of
-    records.  Unused child slots get an empty box (lo = +inf, hi = −inf: never hit)."""
-    box[:, :3] = np.inf
-    box[:, 3:6] = -np.inf
-    link[:, 6:] = 0
+    records.  Unused child slots get an empty box (lo = +inf, hi = −inf: never hit).
+    Only the records made are written: box is allocated for the most the tree could need
+    (several times what it does need at WIDTH 8), and its untouched pages never become
+    resident."""
+    _clear_record(box, link, 0)
     if count[0] >= 0:  # the root is a leaf
         _set_child(box, link, 0, 0, bounds, 0, child[0], count[0])
         _octant_orders(np.zeros((WIDTH, 8), np.int64), 1, order[0])
@@ -432,6 +441,7 @@ def _collapse(bounds, child, count, box, link, order):
                 _set_child(box, link, rec, j, bounds, k, child[k], count[k])
             else:
                 _set_child(box, link, rec, j, bounds, k, n_rec, -1)
+                _clear_record(box, link, n_rec)
                 stack[sp] = (k, n_rec)
                 sp += 1
                 n_rec += 1
