@@ -326,8 +326,12 @@ def resolve_scene(name: str) -> tuple[str, Path]:
 
 
 def default_scenes() -> list[str]:
+    """The issue's three meshes: the course's CBbunny and maxplanck where the course scenes
+    are there, and the bundled cornell_blob."""
     root = course_scenes_dir()
-    return (["CBbunny"] if (root / "sky" / "CBbunny.dae").is_file() else []) + ["cornell_blob"]
+    course = [name for name, folder in (("CBbunny", "sky"), ("maxplanck", "meshedit"))
+              if (root / folder / f"{name}.dae").is_file()]
+    return course + ["cornell_blob"]
 
 
 def _f(x: float, digits: int = 2) -> str:
@@ -389,8 +393,8 @@ def format_report(results: dict) -> str:
 def main(argv: list[str]) -> int:
     p = ArgumentParser(prog="python -m harness.bench bvh",
                        description=__doc__.split("\n\n")[0])
-    p.add_argument("scenes", nargs="*", help="scene files or names (default: CBbunny if "
-                   "the course scenes are there, and the bundled cornell_blob)")
+    p.add_argument("scenes", nargs="*", help="scene files or names (default: CBbunny and "
+                   "maxplanck if the course scenes are there, and the bundled cornell_blob)")
     p.add_argument("--rays", type=limits.flag("--rays"), default=2_000_000,
                    help="random rays [2,000,000]")
     p.add_argument("--repeat", type=limits.flag("--repeat"), default=3,
