@@ -11,17 +11,19 @@ Build (`build_accel`) runs in numba over per-primitive boxes; three split rules:
 No leaf holds more than `max_leaf_size` primitives (the homework's rule stops exactly
 there); SAH also splits a smaller node when its cost model says that pays, which keeps
 far-apart primitives (a Cornell box's floor and ceiling) out of one leaf.  The binary tree
-the rule builds is then collapsed into a 4-wide one for traversal (each record opens its
-largest interior children until it has four), stored as 128-byte records holding the
-four child boxes in float32 (rounded outwards, so they still contain their primitives)
-next to the child links.  Traversal tests the four boxes at once with explicit
-<4 x double> vector code and visits the hit children front to back in an order fixed at
-build time for each of the ray direction's eight octants (`node_order`): the split axes
-of the three binary nodes a record replaced decide it, as a binary BVH's traversal takes
-the near child first.  On CBbunny that traced 1.12–1.15× the rays per second of sorting
-the hit children by entry distance at every record (the ranking and its scattered
-stores were a quarter of the traversal's samples); the distances still cull pending
-nodes beyond the closest hit.
+the rule builds is then collapsed into a WIDTH-wide (8) one for traversal (each record
+opens its largest interior children until it has eight), stored as 256-byte records
+holding the eight child boxes in float32 (rounded outwards, so they still contain their
+primitives) next to the child links.  Traversal tests the eight boxes at once with
+explicit <8 x double> vector code and visits the hit children front to back in an order
+fixed at build time for each of the ray direction's eight octants (`node_order`): the
+split axes of the binary nodes a record replaced decide it, as a binary BVH's traversal
+takes the near child first.  On CBbunny that traced 1.12–1.15× the rays per second of
+sorting the hit children by entry distance at every record (4-wide then; the ranking and
+its scattered stores were a quarter of the traversal's samples); the distances still
+cull pending nodes beyond the closest hit.  Eight-wide records traced 1.04–1.15× the
+rays per second of four-wide ones on CBbunny and cornell_blob (one thread, loaded
+machine), the same hits.
 
 Primitive ids are 0..T−1 for the scene's triangles (Scene.tri_* order) and T..T+S−1 for its
 spheres.  A leaf's primitives are re-stored next to each other as *packets* of `LANES`,
@@ -59,7 +61,10 @@ from renderer.scene import Scene
 
 MAX_DEPTH = 64  # the build never makes a deeper binary tree
 LANES = 4  # primitives per packet
-STACK = 3 * MAX_DEPTH + 8  # traversal stack: ≤ 3 pending siblings per level, + 4 spare
+WIDTH = 8  # children per record of the collapsed tree
+RANK_BITS = WIDTH.bit_length() - 1  # bits of one child slot in node_order
+# traversal stack: ≤ WIDTH − 1 pending siblings per record level, + 8 spare
+STACK = (WIDTH - 1) * MAX_DEPTH + 8
 SAH_BINS = 32
 # SAH cost of visiting a node, in units of one primitive test, for deciding whether a
 # node of at most max_leaf_size primitives is worth splitting (2 measured fastest of
@@ -84,16 +89,16 @@ class Accel(NamedTuple):
     prim_slot: int32 (P,) where primitive id p is stored: packet·LANES + lane.
     tri_normals: float64 (T,9) per-corner unit normals n0, n1, n2 by triangle id.
     material: int32 (P,) material id by primitive id.
-    node_box: float32 (R,8,4), one 128-byte record per 4-wide node: planes 0–5 (lo x, y,
-    z, hi x, y, z) of its four children's boxes, rounded outwards; an unused child has
-    an empty box (lo = +inf, hi = −inf).  node_link: int32 (R,8,4), the same memory:
-    [r, 6, j] is child j's record (or its leaf's first packet), [r, 7, j] is −1 for a
-    record or the leaf's packet count.  Record 0 is the root.  node_order: int64 (R,),
-    for each direction octant o (bit a set when the ray goes the negative way along axis
-    a) the record's child slots front to back, 2 bits each, slot of rank p at bit
-    8·o + 2·p.
+    node_box: float32 (R,8,WIDTH), one record of 32·WIDTH bytes per WIDTH-wide node:
+    planes 0–5 (lo x, y, z, hi x, y, z) of its children's boxes, rounded outwards; an
+    unused child has an empty box (lo = +inf, hi = −inf).  node_link: int32
+    (R,8,WIDTH), the same memory: [r, 6, j] is child j's record (or its leaf's first
+    packet), [r, 7, j] is −1 for a record or the leaf's packet count.  Record 0 is the
+    root.  node_order: int32 (R,8), [r, o] for direction octant o (bit a set when the
+    ray goes the negative way along axis a): the record's child slots front to back,
+    RANK_BITS each, the slot of rank p at bit RANK_BITS·p.
     n_tri: T.  n_nodes, depth: nodes and levels below the root of the binary tree the
-    split rule built (the 4-wide records are that tree collapsed).
+    split rule built (the records are that tree collapsed).
     """
 
     prim_data: np.ndarray
@@ -350,7 +355,7 @@ def _split_keys(keys, depth, lo, hi, bounds, c):
         d = (bounds[c + 1, a] + bounds[c + 1, 3 + a]) - (bounds[c, a] + bounds[c, 3 + a])
         if abs(d) > gap:
             axis, gap, ahead = a, abs(d), d
-    bit = 1 << (2 - depth[lo])
+    bit = 1 << (WIDTH - 2 - depth[lo])  # a slot is opened at most WIDTH − 2 times
     for octant in range(8):
         # c is the farther one when c + 1 lies ahead along the axis and the ray goes
         # the negative way, or the other way round
@@ -362,40 +367,48 @@ def _split_keys(keys, depth, lo, hi, bounds, c):
 
 
 @njit(cache=True)
-def _octant_orders(keys, nk):
-    """The record's child slots in front-to-back order for each direction octant: slot
-    of rank p (2 bits) at bit 8·octant + 2·p; unused slots (nk…3) rank last."""
-    packed = 0
+def _octant_orders(keys, nk, out):
+    """out[octant] = the record's child slots in front-to-back order for that direction
+    octant: the slot of rank p (RANK_BITS bits) at bit RANK_BITS·p; unused slots
+    (nk…WIDTH − 1) rank last."""
     for octant in range(8):
         rank = 0
         for j in range(nk):
             p = 0
             for i in range(nk):
                 p += keys[i, octant] < keys[j, octant]
-            rank |= j << 2 * p
-        for j in range(nk, 4):
-            rank |= j << 2 * j
-        packed |= rank << 8 * octant
-    return packed
+            rank |= j << RANK_BITS * p
+        for j in range(nk, WIDTH):
+            rank |= j << RANK_BITS * j
+        out[octant] = rank
+
+
+@njit(cache=True)
+def _clear_record(box, link, rec):
+    """Record rec with every child slot unused: empty boxes, zero links."""
+    box[rec, :3] = np.inf
+    box[rec, 3:6] = -np.inf
+    link[rec, 6:] = 0
 
 
 @njit(cache=True)
 def _collapse(bounds, child, count, box, link, order):
-    """Turn the binary tree into a 4-wide one: each record takes a node's children and
-    keeps opening its largest interior child until it has four.  order[r] gets record
-    r's child orders by direction octant (`_octant_orders`).  Returns the number of
-    records.  Unused child slots get an empty box (lo = +inf, hi = −inf: never hit)."""
-    box[:, :3] = np.inf
-    box[:, 3:6] = -np.inf
-    link[:, 6:] = 0
+    """Turn the binary tree into a WIDTH-wide one: each record takes a node's children
+    and keeps opening its largest interior child until it has WIDTH.  order[r] gets
+    record r's child orders by direction octant (`_octant_orders`).  Returns the number of
+    records.  Unused child slots get an empty box (lo = +inf, hi = −inf: never hit).
+    Only the records made are written: box is allocated for the most the tree could need
+    (several times what it does need at WIDTH 8), and its untouched pages never become
+    resident."""
+    _clear_record(box, link, 0)
     if count[0] >= 0:  # the root is a leaf
         _set_child(box, link, 0, 0, bounds, 0, child[0], count[0])
-        order[0] = _octant_orders(np.zeros((4, 8), np.int64), 1)
+        _octant_orders(np.zeros((WIDTH, 8), np.int64), 1, order[0])
         return 1
-    kids = np.empty(4, np.int64)
-    keys = np.empty((4, 8), np.int64)
-    depth = np.empty(4, np.int64)
-    stack = np.empty((3 * MAX_DEPTH + 4, 2), np.int64)  # (binary node, record)
+    kids = np.empty(WIDTH, np.int64)
+    keys = np.empty((WIDTH, 8), np.int64)
+    depth = np.empty(WIDTH, np.int64)
+    stack = np.empty(((WIDTH - 1) * MAX_DEPTH + 4, 2), np.int64)  # (binary node, record)
     stack[0] = (0, 0)
     sp, n_rec = 1, 1
     while sp > 0:
@@ -406,7 +419,7 @@ def _collapse(bounds, child, count, box, link, order):
         depth[0] = 0
         _split_keys(keys, depth, 0, 1, bounds, child[b])
         nk = 2
-        while nk < 4:
+        while nk < WIDTH:
             best, best_area = -1, -1.0
             for j in range(nk):
                 k = kids[j]
@@ -421,13 +434,14 @@ def _collapse(bounds, child, count, box, link, order):
             kids[best], kids[nk] = child[k], child[k] + 1
             _split_keys(keys, depth, best, nk, bounds, child[k])
             nk += 1
-        order[rec] = _octant_orders(keys, nk)
+        _octant_orders(keys, nk, order[rec])
         for j in range(nk):
             k = kids[j]
             if count[k] >= 0:
                 _set_child(box, link, rec, j, bounds, k, child[k], count[k])
             else:
                 _set_child(box, link, rec, j, bounds, k, n_rec, -1)
+                _clear_record(box, link, n_rec)
                 stack[sp] = (k, n_rec)
                 sp += 1
                 n_rec += 1
@@ -505,9 +519,9 @@ def build_accel(scene: Scene, method: str = "sah", max_leaf_size: int = 4) -> Ac
     index = np.full((max(n_packets, 1), LANES), -1, np.int32)
     slot = np.empty(order.shape[0], np.int32)
     _pack(order, child, count, n_tri, data, packets, index, slot)
-    box = _aligned((max(bounds.shape[0] // 2, 1), 8, 4), np.float32)  # 2 cache lines each
+    box = _aligned((max(bounds.shape[0] // 2, 1), 8, WIDTH), np.float32)  # 32·WIDTH bytes
     link = box.view(np.int32)
-    octant_order = np.empty(box.shape[0], np.int64)
+    octant_order = np.empty((box.shape[0], 8), np.int32)
     n_rec = _collapse(bounds, child, count, box, link, octant_order)
     return Accel(
         prim_data=packets[:n_packets],
@@ -557,93 +571,226 @@ def _splat(builder: ir.IRBuilder, vec_type: ir.VectorType, x: ir.Value) -> ir.Va
     return vec
 
 
-def _slab_lanes(context, builder, sig, args):
-    """The slab test of _slab4 / _slab4_hits: (entry distances, hit) as <4 x double> and
-    <4 x i1> for the four children of record args[1]."""
-    aryty = sig.args[0]
-    ary = context.make_array(aryty)(context, builder, value=args[0])
+def _plane_loader(context, builder, aryty, ary_value, cur):
+    """A function of a plane index p (an intp ir.Value, 0–5: lo x, y, z, hi x, y, z)
+    giving record `cur`'s WIDTH child boxes' plane p: a <WIDTH x float> load widened to
+    <WIDTH x double>."""
+    ary = context.make_array(aryty)(context, builder, value=ary_value)
     shape = cgutils.unpack_tuple(builder, ary.shape)
     strides = cgutils.unpack_tuple(builder, ary.strides)
     intp = context.get_value_type(types.intp)
-
-    def index(k):
-        return context.cast(builder, args[k], sig.args[k], types.intp)
-
-    cur_i = index(1)
-    near = [index(2), index(3), index(4)]
-    far = [builder.sub(ir.Constant(intp, 3 + 2 * a), near[a]) for a in range(3)]
-    f4 = ir.VectorType(ir.FloatType(), 4)
-    d4 = ir.VectorType(ir.DoubleType(), 4)
+    fw = ir.VectorType(ir.FloatType(), WIDTH)
+    dw = ir.VectorType(ir.DoubleType(), WIDTH)
 
     def plane(p):
         ptr = cgutils.get_item_pointer2(context, builder, ary.data, shape, strides,
-                                        aryty.layout, [cur_i, p, ir.Constant(intp, 0)])
-        return builder.fpext(builder.load(ptr, typ=f4, align=4), d4)
+                                        aryty.layout, [cur, p, ir.Constant(intp, 0)])
+        return builder.fpext(builder.load(ptr, typ=fw, align=4), dw)
+
+    return plane
+
+
+def _slab_from(builder, near, far, inv, tmin, tmax):
+    """The slab test of a record's WIDTH boxes given, per axis, (near plane − origin) and
+    (far plane − origin) as <WIDTH x double>, the ray's 1/d (scalars) and its [tmin,
+    tmax]: (padded entry distances, hit) as <WIDTH x double> and <WIDTH x i1>.  The one
+    slab expression of `_slab` and `_slab_shadow`."""
+    dw = ir.VectorType(ir.DoubleType(), WIDTH)
 
     def splat(x):
-        return _splat(builder, d4, x)
+        return _splat(builder, dw, x)
 
-    org = [splat(args[5]), splat(args[6]), splat(args[7])]
-    inv = [splat(args[8]), splat(args[9]), splat(args[10])]
-    tn = splat(args[11])
+    tn = splat(tmin)
     tf = splat(ir.Constant(ir.DoubleType(), math.inf))
     for a in range(3):
-        t = builder.fmul(builder.fsub(plane(near[a]), org[a]), inv[a])
+        i = splat(inv[a])
+        t = builder.fmul(near[a], i)
         tn = builder.select(builder.fcmp_ordered(">", t, tn), t, tn)
-        t = builder.fmul(builder.fsub(plane(far[a]), org[a]), inv[a])
+        t = builder.fmul(far[a], i)
         tf = builder.select(builder.fcmp_ordered("<", t, tf), t, tf)
     tf = builder.fmul(tf, splat(ir.Constant(ir.DoubleType(), _FAR_PAD)))
-    tmax_v = splat(args[12])
+    tmax_v = splat(tmax)
     tf = builder.select(builder.fcmp_ordered("<", tmax_v, tf), tmax_v, tf)
     tn = builder.fmul(tn, splat(ir.Constant(ir.DoubleType(), _NEAR_PAD)))
     return tn, builder.fcmp_ordered("<=", tn, tf)
 
 
-@intrinsic
-def _slab4(typingctx, nb, cur, nx, ny, nz, ox, oy, oz, ix, iy, iz, tmin, tmax):
-    """Slab test of the four children of record `cur`, as 4-wide vector code.
+def _mask_bits(builder, hit):
+    """A <WIDTH x i1> as an int64 with lane j at bit j."""
+    return builder.zext(builder.bitcast(hit, ir.IntType(WIDTH)), ir.IntType(64))
 
-    numba leaves LLVM's SLP vectorizer off (it has miscompiled), so the four boxes are
-    tested with explicit <4 x double> instructions: each plane is one <4 x float> load,
+
+@intrinsic
+def _slab(typingctx, nb, cur, nx, ny, nz, ox, oy, oz, ix, iy, iz, tmin, tmax):
+    """Slab test of the WIDTH children of record `cur`, as vector code.
+
+    numba leaves LLVM's SLP vectorizer off (it has miscompiled), so the boxes are tested
+    with explicit <WIDTH x double> instructions: each plane is one <WIDTH x float> load,
     widened to double.  nx, ny, nz are the planes (0–5: lo x, y, z, hi x, y, z) the ray
     enters through.  Per lane this computes exactly what the scalar slab test would,
     including the NaN rule: a NaN slab distance (the ray in a slab's plane, 0·inf) loses
     every comparison and so is ignored, which only makes the test conservative; the
-    entry distance is padded by _NEAR_PAD.  Returns (hit mask, entry distances
-    (t0, t1, t2, t3)): bit j is set when the ray enters child j's box."""
-    sig = types.Tuple((types.int64, types.UniTuple(types.float64, 4)))(
+    entry distance is padded by _NEAR_PAD.  Returns (hit mask, entry distances, a
+    WIDTH-tuple): bit j is set when the ray enters child j's box."""
+    sig = types.Tuple((types.int64, types.UniTuple(types.float64, WIDTH)))(
         nb, cur, nx, ny, nz, ox, oy, oz, ix, iy, iz, tmin, tmax)
 
     def codegen(context, builder, sig, args):
-        tn, hit = _slab_lanes(context, builder, sig, args)
-        mask = builder.zext(builder.bitcast(hit, ir.IntType(4)), ir.IntType(64))
-        dists = [builder.extract_element(tn, ir.Constant(ir.IntType(32), j)) for j in range(4)]
-        return context.make_tuple(builder, sig.return_type,
-                                  [mask, context.make_tuple(builder, sig.return_type[1], dists)])
+        intp = context.get_value_type(types.intp)
+
+        def index(k):
+            return context.cast(builder, args[k], sig.args[k], types.intp)
+
+        plane = _plane_loader(context, builder, sig.args[0], args[0], index(1))
+        dw = ir.VectorType(ir.DoubleType(), WIDTH)
+        near, far = [], []
+        for a in range(3):
+            org = _splat(builder, dw, args[5 + a])
+            p = index(2 + a)
+            near.append(builder.fsub(plane(p), org))
+            far.append(builder.fsub(plane(builder.sub(ir.Constant(intp, 3 + 2 * a), p)),
+                                    org))
+        tn, hit = _slab_from(builder, near, far, args[8:11], args[11], args[12])
+        dists = [builder.extract_element(tn, ir.Constant(ir.IntType(32), j))
+                 for j in range(WIDTH)]
+        return context.make_tuple(builder, sig.return_type, [
+            _mask_bits(builder, hit), context.make_tuple(builder, sig.return_type[1], dists)])
 
     return sig, codegen
 
 
 @intrinsic
-def _slab4_hits(typingctx, nb, cur, nx, ny, nz, ox, oy, oz, ix, iy, iz, tmin, tmax):
-    """`_slab4`'s hit mask alone."""
-    sig = types.int64(nb, cur, nx, ny, nz, ox, oy, oz, ix, iy, iz, tmin, tmax)
+def _slab_shadow(typingctx, nb, cur, ox, oy, oz, ixs, iys, izs, tmin, tmaxs):
+    """`_slab`'s hit mask for four rays from one origin (ray r: 1/d = ixs[r], iys[r],
+    izs[r], interval [tmin, tmaxs[r]]), the planes loaded and the origin subtracted once
+    for all four: bits WIDTH·r… are ray r's child mask, exactly what `_slab` returns for
+    it alone."""
+    sig = types.int64(nb, cur, ox, oy, oz, ixs, iys, izs, tmin, tmaxs)
 
     def codegen(context, builder, sig, args):
-        hit = _slab_lanes(context, builder, sig, args)[1]
-        return builder.zext(builder.bitcast(hit, ir.IntType(4)), ir.IntType(64))
+        intp = context.get_value_type(types.intp)
+        plane = _plane_loader(context, builder, sig.args[0], args[0],
+                              context.cast(builder, args[1], sig.args[1], types.intp))
+        dw = ir.VectorType(ir.DoubleType(), WIDTH)
+        lo, hi = [], []
+        for a in range(3):
+            org = _splat(builder, dw, args[2 + a])
+            lo.append(builder.fsub(plane(ir.Constant(intp, a)), org))
+            hi.append(builder.fsub(plane(ir.Constant(intp, 3 + a)), org))
+        i64 = ir.IntType(64)
+        zero = ir.Constant(ir.DoubleType(), 0.0)
+        mask = ir.Constant(i64, 0)
+        for r in range(4):
+            inv = [builder.extract_value(args[5 + a], r) for a in range(3)]
+            near, far = [], []
+            for a in range(3):  # a negative direction enters through the hi plane
+                neg = builder.fcmp_ordered("<", inv[a], zero)
+                near.append(builder.select(neg, hi[a], lo[a]))
+                far.append(builder.select(neg, lo[a], hi[a]))
+            hit = _slab_from(builder, near, far, inv, args[8],
+                             builder.extract_value(args[9], r))[1]
+            mask = builder.or_(mask, builder.shl(_mask_bits(builder, hit),
+                                                 ir.Constant(i64, WIDTH * r)))
+        return mask
 
     return sig, codegen
 
 
 @intrinsic
-def _tri4(typingctx, data, g, ox, oy, oz, dx, dy, dz, tmin, tmax):
-    """Möller–Trumbore of packet g's four triangles, as <4 x double> vector code.
+def _lowest_bit(typingctx, x):
+    """The index of x's lowest set bit (x ≠ 0), as one instruction (tzcnt)."""
+    sig = types.int64(x)
+
+    def codegen(context, builder, sig, args):
+        i64 = ir.IntType(64)
+        v = context.cast(builder, args[0], sig.args[0], types.int64)
+        fn = cgutils.get_or_insert_function(
+            builder.module, ir.FunctionType(i64, [i64, ir.IntType(1)]), "llvm.cttz.i64")
+        return builder.call(fn, [v, ir.Constant(ir.IntType(1), 1)])
+
+    return sig, codegen
+
+
+def _packet_rows(context, builder, aryty, ary_value, g_value, g_type):
+    """The nine rows (v0, e1, e2; x, y, z each) of packet g as <4 x double> loads."""
+    ary = context.make_array(aryty)(context, builder, value=ary_value)
+    shape = cgutils.unpack_tuple(builder, ary.shape)
+    strides = cgutils.unpack_tuple(builder, ary.strides)
+    intp = context.get_value_type(types.intp)
+    g_i = context.cast(builder, g_value, g_type, types.intp)
+    d4 = ir.VectorType(ir.DoubleType(), LANES)
+
+    def row(r):
+        ptr = cgutils.get_item_pointer2(context, builder, ary.data, shape, strides,
+                                        aryty.layout, [g_i, ir.Constant(intp, r),
+                                                       ir.Constant(intp, 0)])
+        return builder.load(builder.bitcast(ptr, d4.as_pointer()), align=8)
+
+    return [row(r) for r in range(9)]
+
+
+def _mt_lanes(builder, rows, origin, rays, tmin):
+    """Möller–Trumbore of a packet's four triangles (rows: `_packet_rows`) against rays
+    from one origin (three scalars), each ray (dx, dy, dz, tmax) scalars: per ray (ok,
+    t, b1, b2), <4 x i1> and three <4 x double>.
 
     Each lane evaluates exactly the expressions of renderer.intersect.ray_triangle, in
     the same order and with the same comparisons (ordered, so that NaN fails them), so a
     lane hits where the scalar test hits, with the same t, b1, b2 bit for bit
     (tests/test_bvh.py checks this).  The scalar test's early exits become one mask.
+    What depends only on the origin (o − v0, its cross product with e1, and t's
+    numerator) is computed once for all the rays."""
+    d4 = ir.VectorType(ir.DoubleType(), LANES)
+
+    def splat(x):
+        return _splat(builder, d4, x)
+
+    mul, sub, add = builder.fmul, builder.fsub, builder.fadd
+
+    def cmp(op, a, b):
+        return builder.fcmp_ordered(op, a, b)
+
+    def dot(ax, ay, az, bx, by, bz):
+        return add(add(mul(ax, bx), mul(ay, by)), mul(az, bz))
+
+    v0x, v0y, v0z, e1x, e1y, e1z, e2x, e2y, e2z = rows
+    ox_, oy_, oz_ = (splat(a) for a in origin)
+    tmin_ = splat(tmin)
+    zero = ir.Constant(d4, [0.0] * LANES)
+    one = ir.Constant(d4, [1.0] * LANES)
+    inf = ir.Constant(d4, [math.inf] * LANES)
+    fabs = cgutils.get_or_insert_function(builder.module, ir.FunctionType(d4, [d4]),
+                                          f"llvm.fabs.v{LANES}f64")
+    tx, ty, tz = sub(ox_, v0x), sub(oy_, v0y), sub(oz_, v0z)
+    qx = sub(mul(ty, e1z), mul(tz, e1y))
+    qy = sub(mul(tz, e1x), mul(tx, e1z))
+    qz = sub(mul(tx, e1y), mul(ty, e1x))
+    t_num = dot(e2x, e2y, e2z, qx, qy, qz)
+    out = []
+    for dx, dy, dz, tmax in rays:
+        dx_, dy_, dz_, tmax_ = splat(dx), splat(dy), splat(dz), splat(tmax)
+        px = sub(mul(dy_, e2z), mul(dz_, e2y))
+        py = sub(mul(dz_, e2x), mul(dx_, e2z))
+        pz = sub(mul(dx_, e2y), mul(dy_, e2x))
+        det = dot(e1x, e1y, e1z, px, py, pz)
+        ok = builder.fcmp_unordered("!=", det, zero)  # the scalar test's `det == 0.0` exit
+        inv = builder.fdiv(one, det)
+        ok = builder.and_(ok, cmp("<", builder.call(fabs, [inv]), inf))
+        b1 = mul(dot(tx, ty, tz, px, py, pz), inv)
+        ok = builder.and_(ok, builder.and_(cmp(">=", b1, zero), cmp("<=", b1, one)))
+        b2 = mul(dot(dx_, dy_, dz_, qx, qy, qz), inv)
+        ok = builder.and_(ok, builder.and_(cmp(">=", b2, zero), cmp("<=", add(b1, b2), one)))
+        t = mul(t_num, inv)
+        ok = builder.and_(ok, builder.and_(cmp(">=", t, tmin_), cmp("<=", t, tmax_)))
+        ok = builder.and_(ok, cmp("<", t, inf))
+        out.append((ok, t, b1, b2))
+    return out
+
+
+@intrinsic
+def _tri4(typingctx, data, g, ox, oy, oz, dx, dy, dz, tmin, tmax):
+    """Möller–Trumbore of packet g's four triangles, as <4 x double> vector code
+    (`_mt_lanes`): lane for lane renderer.intersect.ray_triangle, bit for bit.
     Returns (mask, (t0…t3), (b1 of each lane), (b2 of each lane)): bit j of mask is set
     when lane j hits within [tmin, tmax]; the other lanes' values are meaningless."""
     f64, i64 = types.float64, types.int64
@@ -651,53 +798,9 @@ def _tri4(typingctx, data, g, ox, oy, oz, dx, dy, dz, tmin, tmax):
     sig = types.Tuple((i64, quad, quad, quad))(data, g, ox, oy, oz, dx, dy, dz, tmin, tmax)
 
     def codegen(context, builder, sig, args):
-        aryty = sig.args[0]
-        ary = context.make_array(aryty)(context, builder, value=args[0])
-        shape = cgutils.unpack_tuple(builder, ary.shape)
-        strides = cgutils.unpack_tuple(builder, ary.strides)
-        intp = context.get_value_type(types.intp)
-        g_i = context.cast(builder, args[1], sig.args[1], types.intp)
-        d4 = ir.VectorType(ir.DoubleType(), LANES)
-
-        def row(r):
-            ptr = cgutils.get_item_pointer2(context, builder, ary.data, shape, strides,
-                                            aryty.layout, [g_i, ir.Constant(intp, r),
-                                                           ir.Constant(intp, 0)])
-            return builder.load(builder.bitcast(ptr, d4.as_pointer()), align=8)
-
-        def splat(x):
-            return _splat(builder, d4, x)
-
-        mul, sub, add = builder.fmul, builder.fsub, builder.fadd
-
-        def cmp(op, a, b):
-            return builder.fcmp_ordered(op, a, b)
-
-        v0x, v0y, v0z, e1x, e1y, e1z, e2x, e2y, e2z = (row(r) for r in range(9))
-        ox_, oy_, oz_, dx_, dy_, dz_, tmin_, tmax_ = (splat(a) for a in args[2:])
-        zero = ir.Constant(d4, [0.0] * LANES)
-        one = ir.Constant(d4, [1.0] * LANES)
-        inf = ir.Constant(d4, [math.inf] * LANES)
-        px = sub(mul(dy_, e2z), mul(dz_, e2y))
-        py = sub(mul(dz_, e2x), mul(dx_, e2z))
-        pz = sub(mul(dx_, e2y), mul(dy_, e2x))
-        det = add(add(mul(e1x, px), mul(e1y, py)), mul(e1z, pz))
-        ok = builder.fcmp_unordered("!=", det, zero)  # the scalar test's `det == 0.0` exit
-        inv = builder.fdiv(one, det)
-        fabs = cgutils.get_or_insert_function(builder.module, ir.FunctionType(d4, [d4]),
-                                              f"llvm.fabs.v{LANES}f64")
-        ok = builder.and_(ok, cmp("<", builder.call(fabs, [inv]), inf))
-        tx, ty, tz = sub(ox_, v0x), sub(oy_, v0y), sub(oz_, v0z)
-        b1 = mul(add(add(mul(tx, px), mul(ty, py)), mul(tz, pz)), inv)
-        ok = builder.and_(ok, builder.and_(cmp(">=", b1, zero), cmp("<=", b1, one)))
-        qx = sub(mul(ty, e1z), mul(tz, e1y))
-        qy = sub(mul(tz, e1x), mul(tx, e1z))
-        qz = sub(mul(tx, e1y), mul(ty, e1x))
-        b2 = mul(add(add(mul(dx_, qx), mul(dy_, qy)), mul(dz_, qz)), inv)
-        ok = builder.and_(ok, builder.and_(cmp(">=", b2, zero), cmp("<=", add(b1, b2), one)))
-        t = mul(add(add(mul(e2x, qx), mul(e2y, qy)), mul(e2z, qz)), inv)
-        ok = builder.and_(ok, builder.and_(cmp(">=", t, tmin_), cmp("<=", t, tmax_)))
-        ok = builder.and_(ok, cmp("<", t, inf))
+        rows = _packet_rows(context, builder, sig.args[0], args[0], args[1], sig.args[1])
+        ok, t, b1, b2 = _mt_lanes(builder, rows, args[2:5], [(*args[5:8], args[9])],
+                                  args[8])[0]
         mask = builder.zext(builder.bitcast(ok, ir.IntType(LANES)), ir.IntType(64))
 
         def lanes(v):
@@ -712,10 +815,36 @@ def _tri4(typingctx, data, g, ox, oy, oz, dx, dy, dz, tmin, tmax):
 
 
 @intrinsic
+def _tri4_shadow(typingctx, data, g, ox, oy, oz, dxs, dys, dzs, tmin, tmaxs):
+    """Whether each of four rays from one origin (ray r: direction dxs[r], dys[r],
+    dzs[r], interval [tmin, tmaxs[r]]) hits any of packet g's four triangles: bit r set
+    when `_tri4` of ray r would return a nonzero mask.  The origin's share of
+    Möller–Trumbore is computed once for the four (`_mt_lanes`)."""
+    sig = types.int64(data, g, ox, oy, oz, dxs, dys, dzs, tmin, tmaxs)
+
+    def codegen(context, builder, sig, args):
+        rows = _packet_rows(context, builder, sig.args[0], args[0], args[1], sig.args[1])
+        rays = [tuple(builder.extract_value(args[k], r) for k in (5, 6, 7, 9))
+                for r in range(4)]
+        i64 = ir.IntType(64)
+        mask = ir.Constant(i64, 0)
+        for r, (ok, _, _, _) in enumerate(_mt_lanes(builder, rows, args[2:5], rays,
+                                                    args[8])):
+            any_lane = builder.icmp_unsigned("!=", builder.bitcast(ok, ir.IntType(LANES)),
+                                             ir.Constant(ir.IntType(LANES), 0))
+            mask = builder.or_(mask, builder.shl(builder.zext(any_lane, i64),
+                                                 ir.Constant(i64, r)))
+        return mask
+
+    return sig, codegen
+
+
+@intrinsic
 def _prefetch_child(typingctx, nb, data, ref, cnt):
     """Ask the cache for a pushed child: record `ref` of nb when cnt < 0, else packet `ref`
-    of data (two cache lines either way), so it is on its way from memory while nearer
-    nodes are visited.  Branch-free, and a hint only: it never faults."""
+    of data (the record's 32·WIDTH bytes, as many of the packet's), so it is on its way
+    from memory while nearer nodes are visited.  Branch-free, and a hint only: it never
+    faults."""
     def codegen(context, builder, sig, args):
         intp = context.get_value_type(types.intp)
 
@@ -730,7 +859,7 @@ def _prefetch_child(typingctx, nb, data, ref, cnt):
         i32 = ir.IntType(32)
         fnty = ir.FunctionType(ir.VoidType(), [ir.PointerType(), i32, i32, i32])
         fn = cgutils.get_or_insert_function(builder.module, fnty, "llvm.prefetch.p0")
-        for offset in (0, 64):
+        for offset in range(0, 32 * WIDTH, 64):  # a record's lines; a packet's first
             ptr = builder.inttoptr(builder.add(addr, ir.Constant(intp, offset)),
                                    ir.PointerType())
             builder.call(fn, [ptr, ir.Constant(i32, 0), ir.Constant(i32, 3),
@@ -754,7 +883,7 @@ def _traverse(acc, ox, oy, oz, dx, dy, dz, tmin, tmax, shadow, counters):
     nb, links, orders = acc.node_box, acc.node_link, acc.node_order
     data, index, n_tri = acc.prim_data, acc.prim_index, acc.n_tri
     ix, iy, iz = _inverse(dx), _inverse(dy), _inverse(dz)
-    shift = 8 * ((ix < 0) | (iy < 0) << 1 | (iz < 0) << 2)
+    octant = (ix < 0) | (iy < 0) << 1 | (iz < 0) << 2
     # columns of the near planes (lo for a positive direction, hi for a negative one)
     nx = 3 if ix < 0 else 0
     ny = 4 if iy < 0 else 1
@@ -797,19 +926,25 @@ def _traverse(acc, ox, oy, oz, dx, dy, dz, tmin, tmax, shadow, counters):
                 if shadow and best_prim >= 0:
                     return best_t, best_prim, best_b1, best_b2
         else:
-            hits, dists = _slab4(nb, cur, nx, ny, nz, ox, oy, oz, ix, iy, iz, tmin, best_t)
+            hits, dists = _slab(nb, cur, nx, ny, nz, ox, oy, oz, ix, iy, iz, tmin, best_t)
+            if hits != 0 and hits & (hits - 1) == 0:
+                # one child entered (the commonest case): go straight to it, no push
+                j = _lowest_bit(hits)
+                cur, cnt = links[cur, 6, j], links[cur, 7, j]
+                continue
             if hits != 0:
-                # the children in the record's order for this octant, farthest first, so
-                # the nearest ends on top; a missed child's entry is overwritten by the
-                # next.  Written out here, not in a helper taking the arrays: passing
-                # arrays into an inlined function can leave reference-count updates here.
-                perm = orders[cur] >> shift
-                for p in range(3, -1, -1):
-                    j = perm >> 2 * p & 3
-                    ref, cnt_j = links[cur, 6, j], links[cur, 7, j]
-                    stack_ref[sp], stack_cnt[sp], stack_t[sp] = ref, cnt_j, dists[j]
-                    _prefetch_child(nb, data, ref, cnt_j)
-                    sp += hits >> j & 1
+                # the hit children in the record's order for this octant, farthest first,
+                # so the nearest ends on top.  Written out here, not in a helper taking
+                # the arrays: passing arrays into an inlined function can leave
+                # reference-count updates here.
+                perm = orders[cur, octant]
+                for p in range(WIDTH - 1, -1, -1):
+                    j = perm >> RANK_BITS * p & (WIDTH - 1)
+                    if hits >> j & 1:
+                        ref, cnt_j = links[cur, 6, j], links[cur, 7, j]
+                        stack_ref[sp], stack_cnt[sp], stack_t[sp] = ref, cnt_j, dists[j]
+                        _prefetch_child(nb, data, ref, cnt_j)
+                        sp += 1
                 sp -= 1  # the nearest hit child, on top, needs no distance check
                 cur, cnt = stack_ref[sp], stack_cnt[sp]
                 continue
@@ -826,12 +961,24 @@ def _traverse(acc, ox, oy, oz, dx, dy, dz, tmin, tmax, shadow, counters):
     return best_t, best_prim, best_b1, best_b2
 
 
+_CHILDREN = (1 << WIDTH) - 1  # a record's child mask with every child set
+_RAY_BITS = 1 | 1 << WIDTH | 1 << 2 * WIDTH | 1 << 3 * WIDTH  # bit 0 of each ray's mask
+
+
 @njit(cache=True, inline="always")
 def _ray_mask(hits, j):
-    """Bit r set when bit j of ray r's 4-bit child mask is set (hits = ray r's mask at
-    bits 4r…4r+3): the rays that enter child j."""
-    x = hits >> j & 0x1111
-    return (x | x >> 3 | x >> 6 | x >> 9) & 0xF
+    """Bit r set when bit j of ray r's child mask is set (hits = ray r's mask at bits
+    WIDTH·r…, as `_slab_shadow` returns them): the rays that enter child j."""
+    x = hits >> j & _RAY_BITS
+    return (x | x >> (WIDTH - 1) | x >> 2 * (WIDTH - 1) | x >> 3 * (WIDTH - 1)) & 0xF
+
+
+@njit(cache=True, inline="always")
+def _ray_fields(rays):
+    """Every child bit of each ray r (a bit of `rays`): the mask that keeps the child
+    masks of those rays in `_slab_shadow`'s result."""
+    return ((rays & 1) | (rays & 2) << (WIDTH - 1) | (rays & 4) << 2 * (WIDTH - 1)
+            | (rays & 8) << 3 * (WIDTH - 1)) * _CHILDREN
 
 
 @njit(cache=True, inline="always")
@@ -841,12 +988,14 @@ def any_hit4(acc, ox, oy, oz, dxs, dys, dzs, tmin, tmaxs, live):
     anything in [tmin, tmaxs[r]] — `any_hit` of each, exactly.
 
     The rays go down the tree together: a record's children are entered by the rays
-    whose slab test they pass (each child carries that mask on the stack), and a leaf's
-    primitives are tested against each of its live rays.  Testing a ray against a
-    primitive its own traversal would have culled never changes whether it is occluded,
-    and no primitive it hits is culled, so the answer is the single-ray one.  What one
-    shadow ray costs, mostly latency (divisions, the slab test, the stack), is spread
-    over the four."""
+    whose slab test they pass (each child carries that mask on the stack; a record only
+    one child of which is entered goes straight to it), and a leaf's triangle packets
+    are tested against its live rays.  Testing a ray against a primitive its own
+    traversal would have culled never changes whether it is occluded, and no primitive
+    it hits is culled, so the answer is the single-ray one.  What one shadow ray costs,
+    mostly latency (divisions, the slab test, the stack), is spread over the four, and
+    what depends only on the shared origin (a box plane minus the origin; o − v0 and its
+    cross product with e1 in Möller–Trumbore) is computed once for the four."""
     nb, links = acc.node_box, acc.node_link
     data, index, n_tri = acc.prim_data, acc.prim_index, acc.n_tri
     ixs = (_inverse(dxs[0]), _inverse(dxs[1]), _inverse(dxs[2]), _inverse(dxs[3]))
@@ -862,10 +1011,8 @@ def any_hit4(acc, ox, oy, oz, dxs, dys, dzs, tmin, tmaxs, live):
         if rays != 0 and cnt >= 0:
             for g in range(cur, cur + cnt):
                 if index[g, 0] < n_tri:
-                    for r in range(4):
-                        if rays >> r & 1 and _tri4(data, g, ox, oy, oz, dxs[r], dys[r],
-                                                   dzs[r], tmin, tmaxs[r])[0] != 0:
-                            hit |= 1 << r
+                    hit |= _tri4_shadow(data, g, ox, oy, oz, dxs, dys, dzs, tmin,
+                                        tmaxs) & rays
                 else:
                     for j in range(LANES):
                         if index[g, j] < 0:
@@ -882,18 +1029,19 @@ def any_hit4(acc, ox, oy, oz, dxs, dys, dzs, tmin, tmaxs, live):
             if live & ~hit == 0:
                 return hit
         elif rays != 0:
-            hits = 0
-            for r in range(4):
-                if rays >> r & 1:
-                    hits |= _slab4_hits(nb, cur, 3 if ixs[r] < 0 else 0,
-                                        4 if iys[r] < 0 else 1, 5 if izs[r] < 0 else 2,
-                                        ox, oy, oz, ixs[r], iys[r], izs[r], tmin,
-                                        tmaxs[r]) << 4 * r
-            for j in range(4):
-                m = _ray_mask(hits, j)
-                ref, cnt_j = links[cur, 6, j], links[cur, 7, j]
-                stack_ref[sp], stack_cnt[sp], stack_rays[sp] = ref, cnt_j, m
-                sp += m != 0
+            hits = _slab_shadow(nb, cur, ox, oy, oz, ixs, iys, izs, tmin, tmaxs) \
+                & _ray_fields(rays)
+            entered = (hits | hits >> WIDTH | hits >> 2 * WIDTH | hits >> 3 * WIDTH) \
+                & _CHILDREN
+            if entered != 0 and entered & (entered - 1) == 0:
+                j = _lowest_bit(entered)
+                cur, cnt, rays = links[cur, 6, j], links[cur, 7, j], _ray_mask(hits, j)
+                continue
+            for j in range(WIDTH):
+                if entered >> j & 1:
+                    stack_ref[sp], stack_cnt[sp] = links[cur, 6, j], links[cur, 7, j]
+                    stack_rays[sp] = _ray_mask(hits, j)
+                    sp += 1
         if sp == 0:
             return hit
         sp -= 1
