@@ -133,7 +133,7 @@ def report(config: Config, scene_path: Path, ours: dict, mits: dict | None) -> s
                      f"{mits['warm_s']:7.2f} s   ({mits['variant']}, path max_depth "
                      f"{config.max_depth + 1}; scene load {mits['load_s']:.2f} s)")
         lines.append(f"  ratio ours/mitsuba: warm {ours['warm_s'] / mits['warm_s']:.2f}×, "
-                     f"first {ours['cold_s'] / mits['cold_s']:.2f}× (target ≤ 2×); in CPU "
+                     f"first {ours['cold_s'] / mits['cold_s']:.2f}× (goal: warm ≤ 1×); in CPU "
                      f"seconds (robust to a busy machine) warm "
                      f"{ours['warm_cpu_s'] / mits['warm_cpu_s']:.2f}× "
                      f"({ours['warm_cpu_s']:.1f} vs {mits['warm_cpu_s']:.1f} CPU s)")
