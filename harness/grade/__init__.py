@@ -361,17 +361,6 @@ class Grader:
         keeps its clipping; a fallback, worded as only a scale); harness.grade.mistakes.choose
         names the cause, or None.  Where the submission is consistent with the other truth,
         that is the cause, and nothing else is fitted."""
-        null = self.null(sub.encoding)
-        c = self.centre
-        whole = fam.pooled_by_name("whole")
-        scale = None
-        if whole is not None and math.isfinite(whole.scale_se) and whole.fitted_scale > -1.0:
-            lam = 1.0 + whole.fitted_scale
-            sfam, _ = self._test(sub.values, null.recentred(lam * c.mean, lam**2 * c.var, c.dof))
-            word = "dark" if lam < 1 else "bright"
-            scale = Fit("global_scale", f"a global scale fits: the whole image is "
-                        f"{abs(lam - 1):.1%} too {word} (×{lam:.3f}), as from a wrong constant "
-                        f"factor (a pdf, a π, a roulette compensation)", sfam)
         fits = []
         # The other ground truth first: a submission consistent with it is right by that
         # truth's own definition, which is what explains it here ("consistent with course,
@@ -389,7 +378,22 @@ class Grader:
             fits.append(Fit(cand.name, cand.cause, cfam))
             if cand.judge is not None and not cfam.reject:
                 return choose(fits[-1:], None)
-        return choose(fits, scale)
+        return choose(fits, self._scale_fit(sub, fam))
+
+    def _scale_fit(self, sub: Submission, fam: Family) -> Fit | None:
+        """The fallback hypothesis of `explain`: ground truth times the whole image's
+        fitted scale, a correct render's null model moved there to first order."""
+        whole = fam.pooled_by_name("whole")
+        if whole is None or not math.isfinite(whole.scale_se) or whole.fitted_scale <= -1.0:
+            return None
+        c = self.centre
+        lam = 1.0 + whole.fitted_scale
+        sfam, _ = self._test(sub.values, self.null(sub.encoding).recentred(
+            lam * c.mean, lam**2 * c.var, c.dof))
+        word = "dark" if lam < 1 else "bright"
+        return Fit("global_scale", f"a global scale fits: the whole image is "
+                   f"{abs(lam - 1):.1%} too {word} (×{lam:.3f}), as from a wrong constant "
+                   f"factor (a pdf, a π, a roulette compensation)", sfam)
 
 
 @dataclass(frozen=True)

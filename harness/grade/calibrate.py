@@ -151,13 +151,14 @@ def calibrate(scene: Scene, config: Config, *, k: int = DEFAULT_K,
         return calibrate_jointly(scene, [config], k=k, cache_dir=cache_dir, refresh=refresh,
                                  accel=accel, seed_base=seed_base)[0]
     seeds = replicate_seeds(k, seed_base)
-    if (found := None if refresh else _cached(scene, config, seeds, cache_dir)) is not None:
+    key = calibration_key(scene, config, seeds)
+    if (found := None if refresh else _cached(key, config, seeds, cache_dir)) is not None:
         return found
     t0 = time.perf_counter()
     reps = np.stack([np.asarray(render_fn(config.with_(seed=s)), dtype=np.float32)
                      for s in seeds])
     _say(k, [config], seconds := time.perf_counter() - t0)
-    return _store(scene, config, seeds, reps, seconds, cache_dir)
+    return _store(key, config, seeds, reps, seconds, cache_dir)
 
 
 def calibrate_jointly(scene: Scene, configs: Sequence[Config], *, k: int = DEFAULT_K,
@@ -176,7 +177,7 @@ def calibrate_jointly(scene: Scene, configs: Sequence[Config], *, k: int = DEFAU
     done: dict[str, Calibration] = {}
     passes: dict[Config, dict[str, Config]] = {}  # pass → the configs it renders, by key
     for c, key in zip(configs, keys, strict=True):
-        found = None if refresh or key in done else _cached(scene, c, seeds, cache_dir)
+        found = None if refresh or key in done else _cached(key, c, seeds, cache_dir)
         if found is not None:
             done[key] = found
         if key not in done:
@@ -192,7 +193,7 @@ def calibrate_jointly(scene: Scene, configs: Sequence[Config], *, k: int = DEFAU
                 reps[m, j] = r.mean
         seconds = time.perf_counter() - t0
         for m, (key, c) in enumerate(members.items()):
-            done[key] = _store(scene, c, seeds, reps[m], seconds, cache_dir)
+            done[key] = _store(key, c, seeds, reps[m], seconds, cache_dir)
         _say(k, cfgs, seconds)
     return [done[key] for key in keys]
 
@@ -204,9 +205,8 @@ def _say(k: int, configs: Sequence[Config], seconds: float) -> None:
           f"{seconds:.1f} s", file=sys.stderr)
 
 
-def _cached(scene: Scene, config: Config, seeds: tuple[int, ...],
+def _cached(key: str, config: Config, seeds: tuple[int, ...],
             cache_dir: str | Path) -> Calibration | None:
-    key = calibration_key(scene, config, seeds)
     entry = caches.read_npz(calibration_path(cache_dir, key), key)
     if entry is None or "replicates" not in entry[0]:
         return None
@@ -215,9 +215,8 @@ def _cached(scene: Scene, config: Config, seeds: tuple[int, ...],
                        float(meta["seconds"]), key, cache="hit")
 
 
-def _store(scene: Scene, config: Config, seeds: tuple[int, ...], reps: np.ndarray,
+def _store(key: str, config: Config, seeds: tuple[int, ...], reps: np.ndarray,
            seconds: float, cache_dir: str | Path) -> Calibration:
-    key = calibration_key(scene, config, seeds)
     meta = {"key": key, "seconds": seconds, "config": str(config), "seeds": list(seeds)}
     caches.write_npz(calibration_path(cache_dir, key), {"replicates": reps}, meta,
                      compress=True)
