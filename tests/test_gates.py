@@ -19,8 +19,10 @@ import numpy as np
 import pytest
 from bias_injection import direct_without_cosine, scaled
 
-from harness.pipeline import SceneRun, judge, render_ours, run_config
-from harness.plan import DEPTHS, LIGHT_SWEEP, PRESETS
+from harness.compare import compare
+from harness.mitsuba.reference import reference
+from harness.pipeline import SceneRun, judge, render_ours, render_reference, run_config
+from harness.plan import DEPTHS, LIGHT_SWEEP, PRESETS, reference_config
 from renderer.semantics import COURSE, PHYSICAL, SEMANTICS
 from scenes.make_scenes import bundled_scenes, course_scenes_dir
 
@@ -38,6 +40,9 @@ SCENES = {p.stem: p for p in bundled_scenes()}
 # hemisphere sampling of glossy lobes.  A course scene, read where it lies.
 GLOSSY = course_scenes_dir() / "sky" / "CBspheres_microfacet_al_ag.dae"
 GLOSSY_CONFIGS = ("direct_light", "direct_hemisphere", "depth_2", "depth_5")
+# The grader's physical truth comes from the pass that renders both truths
+# (harness.mitsuba.reference, joint): its physical part is gated against `path`.
+JOINT_CONFIGS = ("zero_bounce", "direct_hemisphere", "depth_5", "bounce_2")
 
 
 @pytest.fixture(scope="session")
@@ -53,7 +58,8 @@ def plans(scene_runs):
 
 @pytest.fixture(scope="session")
 def gate_alpha(plans) -> float:
-    n = sum(len(p.configs) for p in plans.values()) + len(GLOSSY_CONFIGS)
+    n = (sum(len(p.configs) for p in plans.values()) + len(GLOSSY_CONFIGS)
+         + len(SCENES) * len(JOINT_CONFIGS))
     return 1.0 - (1.0 - SUITE_ALPHA) ** (1.0 / n)
 
 
@@ -95,6 +101,29 @@ def test_glossy_gate(config_name, glossy_run, gate_alpha, cache_dir):
     out = run_config(glossy_run, _glossy(glossy_run, config_name), PRESET,
                      cache_dir=cache_dir, alpha=gate_alpha)
     assert out.comparison.verdict != "biased", out.comparison.summary()
+
+
+def _joint_part(run, config, semantics, cache_dir):
+    """The part `semantics` of the joint pass of `config`'s reference, under a seed of its
+    own (independent of the `path` reference it is checked against)."""
+    cfg = reference_config(config, PRESET.ref_spp)
+    cfg = cfg.with_(seed=cfg.seed + 1, semantics=semantics)
+    return reference(run.scene, run.camera(cfg), cfg, joint=True, cache_dir=cache_dir)
+
+
+@pytest.mark.parametrize("config_name", JOINT_CONFIGS)
+@pytest.mark.parametrize("scene_name", sorted(SCENES))
+def test_joint_physical_truth_matches_path(scene_name, config_name, scene_runs, plans,
+                                           gate_alpha, cache_dir):
+    """Mitsuba's cs184_course, with the physical weights, converges to Mitsuba's `path`."""
+    planned = {p.name: p for p in plans[scene_name, PHYSICAL].configs}.get(config_name)
+    if planned is None:
+        pytest.skip(f"{scene_name}: {plans[scene_name, PHYSICAL].why_not(config_name)}")
+    run = scene_runs[scene_name]
+    joint = _joint_part(run, planned.config, PHYSICAL, cache_dir)
+    path = render_reference(run, planned.config, PRESET.ref_spp, cache_dir=cache_dir)
+    cmp = compare(joint, path, block=PRESET.block, alpha=gate_alpha)
+    assert not cmp.welch.reject, f"{scene_name} {planned.config}: {cmp.summary()}"
 
 
 # -- companions: each gate must be able to fail -------------------------------------------
@@ -195,6 +224,19 @@ def test_gate_rejects_the_course_estimator_against_physics(scene_runs, gate_alph
     cmp = _gate(run, cfg, lambda c: render_ours(run, c.with_(semantics=COURSE)), gate_alpha,
                 cache_dir)
     assert cmp.verdict == "biased", cmp.summary()
+
+
+@pytest.mark.parametrize("semantics, factor", [(COURSE, 1.0), (PHYSICAL, 0.97)])
+def test_joint_gate_rejects_the_wrong_truth_or_a_darker_one(semantics, factor, scene_runs,
+                                                            gate_alpha, cache_dir):
+    """The joint pass's check against `path` can fail: its course part (the starter code's
+    1/d falloff), and its physical part made 3% darker, are rejected."""
+    run = scene_runs["cornell_spheres"]
+    cfg = _direct(run)
+    joint = scaled(_joint_part(run, cfg, semantics, cache_dir), factor)
+    path = render_reference(run, cfg, PRESET.ref_spp, cache_dir=cache_dir)
+    cmp = compare(joint, path, block=PRESET.block, alpha=gate_alpha)
+    assert cmp.welch.reject, cmp.summary()
 
 
 def test_course_gate_rejects_a_3_percent_darker_image(scene_runs, gate_alpha, cache_dir):

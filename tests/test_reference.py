@@ -16,9 +16,11 @@ from scipy import stats
 from test_mitsuba_export import resized, small_box
 
 from harness.mitsuba import reference as hr
+from harness.mitsuba.export import joint_gap as export_joint_gap
 from renderer.camera import place
 from renderer.config import Config
 from renderer.result import RenderResult
+from renderer.semantics import COURSE, SEMANTICS
 
 ROOT = Path(__file__).resolve().parents[1]
 W, H = 24, 18
@@ -240,3 +242,33 @@ def test_cache_entry_holds_its_metadata(box, tmp_path):
     assert meta["config"] == json.loads(json.dumps(CONFIG.key()))
     np.testing.assert_allclose(m1 * CONFIG.spp, r.sum)
     assert hr.read_entry(path, "another-key") is None
+
+
+def test_joint_pass_renders_both_truths_once(box, tmp_path, monkeypatch):
+    """The grader's pass (joint=True): one render gives both truths, each cached as its own
+    entry; its course part is the course plugin's image alone (same seed, same samples:
+    the physical weights draw no random numbers)."""
+    scene, cam = box
+    course_cfg = CONFIG.with_(semantics=COURSE)
+    course = hr.reference(scene, cam, course_cfg, cache_dir=tmp_path, joint=True)
+    assert course.stats["cache"] == "miss" and len(list(tmp_path.glob("*.exr"))) == 2
+    alone = hr.reference(scene, cam, course_cfg, cache_dir=tmp_path / "alone")
+    np.testing.assert_allclose(course.mean, alone.mean, rtol=1e-5, atol=1e-7)
+    monkeypatch.setattr(hr, "render_moments", _no_render)
+    physical = hr.reference(scene, cam, CONFIG, cache_dir=tmp_path, joint=True)
+    assert physical.stats["cache"] == "hit"
+    assert np.all(physical.count == CONFIG.spp) and physical.mean.max() > 0
+    assert not np.allclose(physical.mean, course.mean)  # the area light: 1/d, (L/A)·cos θ
+
+
+@pytest.mark.parametrize("kinds, why", [((3, 0), "refraction"), ((7, 0), "emissive")])
+def test_joint_pass_only_where_the_exports_agree(kinds, why, tmp_path):
+    """Glass or refraction (the course's 1/η² scale) and emissive meshes (which only
+    physics lets emit) make the two truths' scenes differ: each truth has its own pass."""
+    scene = small_box("area", sphere_kinds=kinds)
+    cam = resized(place(scene, 800, 600), W, H)
+    assert why in export_joint_gap(scene)
+    for semantics in SEMANTICS:
+        cfg = CONFIG.with_(semantics=semantics)
+        assert hr.component_exports(scene, cam, cfg, joint=True) \
+            == hr.component_exports(scene, cam, cfg)

@@ -3,16 +3,19 @@
     python -m harness.grade --scene SCENE.dae --config "-s 64 -l 4 -m 5 -r 480 360" A.png B.exr
     python -m harness.grade --manifest submissions.csv --out grades/
 
-Ground truth is the cached Mitsuba reference mean (harness.mitsuba.reference), never the staff
-binary and never our renderer: of physics, of what the course's code computes (`course`,
-renderer.semantics), or both (`--truth`).  A submission is a single image without a variance
-of its own, so the null hypothesis "this render converges to ground truth" is calibrated by
-rendering the same config at the same spp K times with our renderer (harness.grade.calibrate),
-encoded exactly as a submission is (CS184 8-bit PNG with its clipping, or float EXR).  Per
-block of pixels, and pooled over regions (whole image, lit and shadowed halves, each colour
-channel), the mean of g(submission) − E[g] is tested against the calibrated variance
-(harness.stats.block_test); all those tests form one family, Holm-corrected at family-wise
-α (default 0.01) (harness.grade.family).
+Ground truth is the cached Mitsuba reference mean (harness.mitsuba.reference), never the
+staff binary and never our renderer: of physics, of what the course's code computes
+(`course`, renderer.semantics), or both (`--truth`).  Both truths of a config come from one
+Mitsuba pass wherever the scene allows (`joint=True`: cs184_course gives the physical
+estimate from the same paths), so a grade against both costs barely more than against one.  A
+submission is a single image without a variance of its own, so the null hypothesis "this
+render converges to ground truth" is calibrated by rendering the same config at the same spp
+K times with our renderer (harness.grade.calibrate), encoded exactly as a submission is
+(CS184 8-bit PNG with its clipping, or float EXR).  Per block of pixels, and pooled over
+regions (whole image, lit and shadowed halves, each colour channel), the mean of
+g(submission) − E[g] is tested against the calibrated variance (harness.stats.block_test);
+all those tests form one family, Holm-corrected at family-wise α (default 0.01)
+(harness.grade.family).
 
 Verdicts: `consistent` (no test rejects, and a uniform global scale of the radiance by
 `resolution`, default 5%, would have been detected with probability ≥ POWER = 90%),
@@ -548,7 +551,7 @@ def build_group(scene_path: Path, config: Config, *, k: int, ref_spp: int | None
     spp = reference_spp(config.spp, ref_spp, grading=True)
     accel = build_accel(scene)
     ref = reference(scene, camera, reference_config(config, spp), cache_dir=cache_dir,
-                    refresh=refresh)
+                    refresh=refresh, joint=True)
     t1 = time.perf_counter()
     mine = calibration_configs(scene, config)
     cals = calibrate_jointly(scene, mine + [c for t in together
@@ -560,7 +563,7 @@ def build_group(scene_path: Path, config: Config, *, k: int, ref_spp: int | None
 
     def expected_for(cfg: Config) -> Centre:
         return Centre.of(reference(scene, camera, reference_config(cfg, spp),
-                                   cache_dir=cache_dir, refresh=refresh), stopping)
+                                   cache_dir=cache_dir, refresh=refresh, joint=True), stopping)
 
     def replicates_for(cfg: Config) -> np.ndarray:
         return calibrate(scene, shared_config(scene, cfg), k=k, cache_dir=cache_dir,
@@ -610,7 +613,8 @@ def grade_tasks(groups: Iterable[tuple[Path, Config]], *, k: int, ref_spp: int |
             cand.replicates()    # and the config of its replicates
         spp = reference_spp(config.spp, ref_spp, grading=True)
         for cfg in wanted:
-            reference_tasks(plan, label, scene, camera, reference_config(cfg, spp), cache_dir)
+            reference_tasks(plan, label, scene, camera, reference_config(cfg, spp), cache_dir,
+                            joint=True)
         for cfg in calibration_configs(scene, config) + [shared_config(scene, c)
                                                          for c in replicated]:
             key = calibration_key(scene, cfg, replicate_seeds(k))

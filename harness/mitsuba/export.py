@@ -207,6 +207,20 @@ def _emits(scene: Scene, mid: int, course: bool = False) -> bool:
             and bool(np.any(scene.materials.emission[mid] > 0)))
 
 
+def joint_gap(scene: Scene) -> str | None:
+    """Why the course export of `scene` cannot also render its physical truth, or None.
+    The two exports differ only in their integrator unless a material or an emitter is
+    exported differently: the course's refraction scale and emissive meshes that emit
+    nothing (renderer.semantics).  Where they differ the truths need a pass each."""
+    used = {int(x) for x in scene.tri_material} | {int(x) for x in scene.sphere_material}
+    kinds = {int(scene.materials.kind[mid]) for mid in used if mid < len(scene.materials)}
+    if kinds & {MAT_GLASS, MAT_REFRACTION}:
+        return "refraction scales radiance differently under the two truths"
+    if any(_emits(scene, mid) for mid in used if mid < len(scene.materials)):
+        return "its emissive surfaces light the scene only under physics"
+    return None
+
+
 def _mesh_groups(scene: Scene) -> list[tuple[str, np.ndarray]]:
     """(name, triangle indices) per mesh range and material."""
     ranges = scene.mesh_ranges or ([(0, scene.n_triangles)] if scene.n_triangles else [])
@@ -244,7 +258,7 @@ def _camera_notes(scene: Scene, camera: Camera) -> list[str]:
 def build_export(scene: Scene, camera: Camera, *, max_depth: int | None = None,
                  integrator: str = "path", spp: int = 16, seed: int = 0,
                  semantics: str = PHYSICAL, accumulate: bool = True,
-                 hemisphere: bool = False) -> Export:
+                 hemisphere: bool = False, physical_too: bool = False) -> Export:
     """The Mitsuba scene for `scene` seen by `camera`, in memory (see `export`).
 
     Under the physical semantics the integrator is `path` ("path") or `path` with moments
@@ -252,7 +266,10 @@ def build_export(scene: Scene, camera: Camera, *, max_depth: int | None = None,
     the course semantics it is always cs184_course (moments included), which renders the
     course's estimator itself: max_depth m, only bounce m unless accumulate, hemisphere
     sampling of direct light; emissive meshes get no emitter and refraction the course's
-    scale (renderer.semantics)."""
+    scale (renderer.semantics).  physical_too (course only, where `joint_gap` finds none):
+    cs184_course also gives the physical truth from the same paths."""
+    if physical_too and (check(semantics) != COURSE or joint_gap(scene)):
+        raise ValueError(f"no joint export here: {joint_gap(scene) or 'not the course truth'}")
     if integrator not in ("path", "moment"):
         raise ValueError(f"integrator must be 'path' or 'moment', not {integrator!r}")
     course = check(semantics) == COURSE
@@ -268,6 +285,8 @@ def build_export(scene: Scene, camera: Camera, *, max_depth: int | None = None,
         _sub(integ, "integer", name="depth", value=int(max_depth))
         _sub(integ, "boolean", name="accumulate", value=str(bool(accumulate)).lower())
         _sub(integ, "boolean", name="hemisphere", value=str(bool(hemisphere)).lower())
+        if physical_too:
+            _sub(integ, "boolean", name="physical", value="true")
         plugins.add("cs184_course")
     else:
         integ = _sub(root, "integrator",
@@ -387,6 +406,8 @@ def build_export(scene: Scene, camera: Camera, *, max_depth: int | None = None,
         "shapes": shapes_meta,
         "notes": notes,
     }
+    if physical_too:  # only here, so that every other export keeps its digest
+        meta["integrator"]["physical_too"] = True
     return Export(xml, files, meta, counts)
 
 

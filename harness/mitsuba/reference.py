@@ -13,6 +13,13 @@ sampling change only *our* estimator, not the expectation, so configs that diffe
 those share one reference.  The key and the exported folder need no live mi.Scene, so a
 task for another process can be built from them alone (`reference_tasks`).
 
+The grader needs both truths' expected images of one config.  Where the two exports differ
+only in their integrator (harness.mitsuba.export.joint_gap), `joint=True` renders them in one
+pass: cs184_course with `physical`, whose paths give the course estimate and, with physics'
+weights, the physical one.  Its two parts are cached as two entries under keys derived from
+the pass's; `path` costs 2.2× this pass per sample (MIS traces a second ray per vertex), and
+the gates check the physical part against `path` (tests/test_gates.py).
+
 Large spp are rendered in chunks of at most CHUNK_LANES samples (bounded memory, progress);
 chunk c uses its own seed, and the moments combine as spp-weighted means, exact because
 every chunk gives every pixel the same number of samples.
@@ -33,17 +40,19 @@ import OpenEXR
 from harness import caches
 from harness.executor import Planner, Task, worker_threads
 from harness.mitsuba import import_mitsuba, mitsuba_variant, mitsuba_version
-from harness.mitsuba.export import EXPORT_FORMAT, Export, build_export, load_export
+from harness.mitsuba.export import EXPORT_FORMAT, Export, build_export, joint_gap, load_export
 from harness.plan import mitsuba_meaning, reference_scene
 from renderer import fsutil
 from renderer.camera import Camera
 from renderer.config import Config
 from renderer.result import RenderResult
 from renderer.scene import Scene
+from renderer.semantics import COURSE, PHYSICAL
 
 CACHE_FORMAT = 1
 CHUNK_LANES = 1 << 21  # samples per mi.render call: memory stays near 1 GiB
 CHANNELS = ("R", "G", "B", "m2.R", "m2.G", "m2.B")
+PARTS = (COURSE, PHYSICAL)  # a joint pass's parts, in the order of its film's channels
 
 Progress = Callable[[int, int], None]  # (samples per pixel done, total)
 
@@ -75,10 +84,19 @@ def cache_key(export: Export, spp: int, seed: int, width: int, height: int) -> s
     return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
 
 
-def component_exports(scene: Scene, camera: Camera, config: Config
+def component_exports(scene: Scene, camera: Camera, config: Config, *, joint: bool = False
                       ) -> list[tuple[Export, int, str]]:
     """(export, seed, cache key) of every Mitsuba render `config` needs, in the order
-    whose first-minus-second is the expected image."""
+    whose first-minus-second is the expected image.  joint: where joint_gap allows, the
+    one pass that renders both truths of the config (its key is the pass's; `entry_key`
+    names the part `config` reads)."""
+    if joint and joint_gap(scene) is None:
+        seed = component_seed(config.seed, 0)
+        ex = build_export(scene, camera, max_depth=config.max_depth, integrator="moment",
+                          spp=config.spp, seed=seed, semantics=COURSE,
+                          accumulate=config.accumulate, hemisphere=config.hemisphere,
+                          physical_too=True)
+        return [(ex, seed, cache_key(ex, config.spp, seed, camera.width, camera.height))]
     meaning = mitsuba_meaning(config)
     scene = reference_scene(scene, config)
     out = []
@@ -89,6 +107,19 @@ def component_exports(scene: Scene, camera: Camera, config: Config
                           accumulate=config.accumulate, hemisphere=config.hemisphere)
         out.append((ex, seed, cache_key(ex, config.spp, seed, camera.width, camera.height)))
     return out
+
+
+def _parts(export: Export) -> tuple[str, ...] | None:
+    """The truths a joint pass renders, or None for a render of one."""
+    return PARTS if export.meta["integrator"].get("physical_too") else None
+
+
+def entry_key(export: Export, key: str, semantics: str) -> str:
+    """The cache entry holding what `semantics` reads of the component (export, key): the
+    component's own, or the part of a joint pass."""
+    if _parts(export) is None:
+        return key
+    return hashlib.sha256(f"{key}:{semantics}".encode()).hexdigest()
 
 
 def _checksum(arrays: dict[str, np.ndarray], meta: str) -> str:
@@ -133,28 +164,30 @@ def read_entry(path: Path, key: str) -> tuple[np.ndarray, np.ndarray, dict] | No
 
 
 def render_moments(folder: Path, spp: int, seed: int, width: int, height: int,
-                   progress: Progress | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Render an exported cs184_moment scene in chunks; returns float64 (m1, m2)."""
+                   progress: Progress | None = None, parts: int = 1
+                   ) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Render an exported scene with moments in chunks; returns float64 (m1, m2) per part
+    (a joint pass has two: its film's channels are R, G, B, m2 of each part in turn)."""
     mi = import_mitsuba()
     mi_scene = load_export(folder)
-    s1 = np.zeros((height, width, 3))
-    s2 = np.zeros((height, width, 3))
+    s = np.zeros((height, width, parts, 2, 3))
     done = 0
     for c, n in enumerate(chunk_plan(spp, width, height)):
         image = np.asarray(mi.render(mi_scene, spp=n, seed=_seed32("chunk", seed, c)),
                            dtype=np.float64)
-        s1 += n * image[..., 0:3]
-        s2 += n * image[..., 3:6]
+        s += n * image[..., :6 * parts].reshape(height, width, parts, 2, 3)
         done += n
         if progress:
             progress(done, spp)
-    return s1 / spp, s2 / spp
+    s /= spp
+    return [(s[:, :, i, 0], s[:, :, i, 1]) for i in range(parts)]
 
 
 def _component(export: Export, seed: int, key: str, config: Config, cache_dir: Path,
                refresh: bool, progress: Progress | None) -> tuple[RenderResult, bool]:
-    path = cache_dir / f"{key}.exr"
-    entry = None if refresh else read_entry(path, key)
+    own = entry_key(export, key, config.semantics)
+    path = cache_dir / f"{own}.exr"
+    entry = None if refresh else read_entry(path, own)
     hit = entry is not None
     if entry is None:
         if path.exists() and not refresh:
@@ -163,16 +196,20 @@ def _component(export: Export, seed: int, key: str, config: Config, cache_dir: P
         folder = caches.export_dir(cache_dir, export.digest())
         if refresh or not (folder / "export.json").is_file():
             export.write(folder)
+        parts = _parts(export)
         t0 = time.perf_counter()
-        m1, m2 = render_moments(folder, config.spp, seed, config.width, config.height,
-                                progress)
+        moments = render_moments(folder, config.spp, seed, config.width, config.height,
+                                 progress, len(parts or (None,)))
         seconds = time.perf_counter() - t0
-        meta = {"key": key, "spp": config.spp, "seed": seed, "seconds": seconds,
-                "variant": mitsuba_variant(), "mitsuba": mitsuba_version(),
-                "scene_folder": folder.name, "config": config.key(),
-                "max_depth": export.meta["integrator"]["max_depth"]}
-        write_entry(path, m1, m2, meta)
-        entry = read_entry(path, key)  # what later hits will see: float32, checksummed
+        for semantics, (m1, m2) in zip(parts or (config.semantics,), moments, strict=True):
+            part = entry_key(export, key, semantics)
+            meta = {"key": part, "spp": config.spp, "seed": seed, "seconds": seconds,
+                    "variant": mitsuba_variant(), "mitsuba": mitsuba_version(),
+                    "scene_folder": folder.name, "config": config.key(),
+                    "max_depth": export.meta["integrator"]["max_depth"],
+                    "semantics": semantics, "joint": parts is not None}
+            write_entry(cache_dir / f"{part}.exr", m1, m2, meta)
+        entry = read_entry(path, own)  # what later hits will see: float32, checksummed
         if entry is None:
             raise OSError(f"{path}: cache entry unreadable right after writing it")
     m1, m2, meta = entry
@@ -202,18 +239,23 @@ def reference_task(export: Export, seed: int, key: str, config: Config,
 
 
 def reference_tasks(plan: Planner, label: str, scene: Scene, camera: Camera, config: Config,
-                    cache_dir: Path) -> None:
-    """Add to `plan` a task for every component of `config`'s reference not yet cached."""
-    for export, seed, key in component_exports(scene, camera, config):
-        plan.add(key, (Path(cache_dir) / f"{key}.exr").is_file(),
-                 Task(f"{label} (Mitsuba {config.spp} spp)", reference_task,
+                    cache_dir: Path, *, joint: bool = False) -> None:
+    """Add to `plan` a task for every component of `config`'s reference not yet cached
+    (a joint pass once, whichever truth asks for it)."""
+    for export, seed, key in component_exports(scene, camera, config, joint=joint):
+        both = ", both truths" if _parts(export) else ""
+        own = entry_key(export, key, config.semantics)
+        plan.add(key, (Path(cache_dir) / f"{own}.exr").is_file(),
+                 Task(f"{label} (Mitsuba {config.spp} spp{both})", reference_task,
                       (export, seed, key, config, str(cache_dir))))
 
 
 def reference(scene: Scene, camera: Camera, config: Config, *,
               cache_dir: str | Path = caches.REFERENCE, refresh: bool = False,
-              progress: Progress | None = None) -> RenderResult:
+              progress: Progress | None = None, joint: bool = False) -> RenderResult:
     """The Mitsuba reference of `config`: mean and per-pixel moments at config.spp.
+    joint: from the pass that renders both truths, where the scene allows
+    (`component_exports`).
 
     stats: "cache" ("hit" when nothing was rendered), "seconds" (Mitsuba render time of
     the components, as measured when they were rendered), "cache_files", "variant"."""
@@ -222,7 +264,7 @@ def reference(scene: Scene, camera: Camera, config: Config, *,
                          f"{config.width}×{config.height}")
     cache_dir = Path(cache_dir)
     parts = [_component(ex, seed, key, config, cache_dir, refresh, progress)
-             for ex, seed, key in component_exports(scene, camera, config)]
+             for ex, seed, key in component_exports(scene, camera, config, joint=joint)]
     result = parts[0][0] if len(parts) == 1 else parts[0][0].minus(parts[1][0])
     result.stats = {
         "seconds": float(sum(r.stats["seconds"] for r, _ in parts)),
