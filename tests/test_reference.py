@@ -261,10 +261,12 @@ def test_joint_pass_renders_both_truths_once(box, tmp_path, monkeypatch):
     assert not np.allclose(physical.mean, course.mean)  # the area light: 1/d, (L/A)·cos θ
 
 
-@pytest.mark.parametrize("kinds, why", [((3, 0), "refraction"), ((7, 0), "emissive")])
+@pytest.mark.parametrize("kinds, why", [((3, 0), "refraction"), ((7, 0), "emissive"),
+                                       ((5, 0), "glossy")])
 def test_joint_pass_only_where_the_exports_agree(kinds, why, tmp_path):
     """Glass or refraction (the course's 1/η² scale) and emissive meshes (which only
-    physics lets emit) make the two truths' scenes differ: each truth has its own pass."""
+    physics lets emit) make the two truths' scenes differ, and on glossy microfacet
+    surfaces next-event estimation alone is heavy-tailed: each truth has its own pass."""
     scene = small_box("area", sphere_kinds=kinds)
     cam = resized(place(scene, 800, 600), W, H)
     assert why in export_joint_gap(scene)

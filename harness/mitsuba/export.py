@@ -208,14 +208,20 @@ def _emits(scene: Scene, mid: int, course: bool = False) -> bool:
 
 
 def joint_gap(scene: Scene) -> str | None:
-    """Why the course export of `scene` cannot also render its physical truth, or None.
+    """Why the course export of `scene` should not also render its physical truth, or None.
     The two exports differ only in their integrator unless a material or an emitter is
     exported differently: the course's refraction scale and emissive meshes that emit
-    nothing (renderer.semantics).  Where they differ the truths need a pass each."""
+    nothing (renderer.semantics).  And the joint pass estimates physics by next-event
+    estimation alone, which on a glossy microfacet surface finds the light's highlight only
+    through rare light samples: on CBspheres_microfacet_al_ag `-m 2` (48×36 of the 480×360
+    view, 1,024 spp each) its physical part read 0.3% below `path`'s, rejected at α = 10⁻³,
+    where MIS is light-tailed.  Where either holds the truths get a pass each."""
     used = {int(x) for x in scene.tri_material} | {int(x) for x in scene.sphere_material}
     kinds = {int(scene.materials.kind[mid]) for mid in used if mid < len(scene.materials)}
     if kinds & {MAT_GLASS, MAT_REFRACTION}:
         return "refraction scales radiance differently under the two truths"
+    if MAT_MICROFACET in kinds:
+        return "next-event estimation alone is heavy-tailed on glossy surfaces; path's MIS is not"
     if any(_emits(scene, mid) for mid in used if mid < len(scene.materials)):
         return "its emissive surfaces light the scene only under physics"
     return None
