@@ -28,6 +28,9 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol
 
+import numpy as np
+
+from renderer.camera import place
 from renderer.scene import LIGHT_AREA, Scene
 from renderer.semantics import COURSE
 
@@ -42,6 +45,7 @@ class Config(Protocol):
     accumulate: bool
     roulette: float
     hemisphere: bool
+    width: int
     height: int
     semantics: str
 
@@ -102,6 +106,41 @@ def _direct(config: Config) -> bool:
 
 def _area_like(scene: Scene) -> bool:
     return scene.has_light(LIGHT_AREA)
+
+
+def _emitters_in_view(scene: Scene, config: Config) -> bool:
+    """Whether a camera ray of `config` can hit something that emits: an area light's
+    parallelogram, or (physical semantics only: the course's code gives emissive meshes no
+    emission) an emissive triangle, projected into the view of renderer.camera.place.
+
+    Conservative: occlusion is ignored, an emitter is in view when the bounding box of its
+    projected corners overlaps the image (a convex polygon in front of the camera projects
+    inside that box), and one with a corner on or behind the camera plane counts as in
+    view.  The binary's -r narrows the view about its centre, so a small view can leave
+    the ceiling light out (the quick mistakes bench's -r 120 90 of the Cornell scenes),
+    and then a mistake in what the camera ray sees of an emitter changes no pixel."""
+    polygons = []
+    lights = scene.lights
+    for i in np.flatnonzero(lights.kind == LIGHT_AREA):
+        c, dx, dy = lights.position[i], lights.dim_x[i], lights.dim_y[i]
+        polygons.append(np.array([c + sx * dx + sy * dy
+                                  for sx in (-0.5, 0.5) for sy in (-0.5, 0.5)]))
+    if config.semantics != COURSE and scene.n_triangles:
+        emissive = np.isin(scene.tri_material, scene.emissive_material_ids())
+        polygons.extend(scene.tri_vertices[emissive])
+    if not polygons:
+        return False
+    cam = place(scene, config.width, config.height)
+    th, tv = cam.tan_half()
+    for corners in polygons:
+        local = (corners - cam.position) @ cam.c2w  # camera space: x right, y up, −z ahead
+        depth = -local[:, 2]
+        if (depth <= 0).any():
+            return True
+        x, y = local[:, 0] / depth, local[:, 1] / depth
+        if x.min() <= th and x.max() >= -th and y.min() <= tv and y.max() >= -tv:
+            return True
+    return False
 
 
 @_register(NO_COS, "estimate_direct_lighting_importance / _hemisphere")
@@ -207,9 +246,9 @@ def no_zero_bounce(scene: Scene, config: Config) -> bool:
     """The zero-bounce radiance (emission seen by the camera ray) is not added.
 
     The light itself, and any emissive surface, appears black; everything it lights is
-    right."""
-    emits = _area_like(scene) or bool(len(scene.emissive_material_ids()))
-    return emits and (config.accumulate or config.max_depth == 0)
+    right.  Only where the camera sees an emitter (`_emitters_in_view`): elsewhere the
+    image is bit for bit the correct one."""
+    return (config.accumulate or config.max_depth == 0) and _emitters_in_view(scene, config)
 
 
 @_register(NO_JITTER, "raytrace_pixel")

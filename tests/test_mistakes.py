@@ -101,6 +101,17 @@ def test_no_zero_bounce_blacks_out_the_light(box):
     assert ok.max() > 0 and not render(box, cfg.with_(mistake="no_zero_bounce")).mean.any()
 
 
+def test_no_zero_bounce_applies_only_where_the_camera_sees_an_emitter(box):
+    """The binary's -r narrows the view about its centre: at 24×18 the ceiling light is
+    out of it, the mistake changes no pixel (same seed, bit for bit), and the grader is
+    not asked to fit it; the tall view above sees the light."""
+    small = Config.parse(f"-s 2 -m 2 {SIZE}")
+    ok, bad = _pair(box, "-s 2 -m 2", "no_zero_bounce")
+    np.testing.assert_array_equal(bad, ok)
+    assert not CATALOGUE["no_zero_bounce"].applies(box, small)
+    assert CATALOGUE["no_zero_bounce"].applies(box, Config.parse("-s 2 -m 0 -r 8 400"))
+
+
 def test_no_jitter_point_samples_the_pixel_centre(box):
     cfg = Config.parse("-s 4 -r 96 72")
     bad = render(box, cfg.with_(mistake="no_jitter"), shading="normals").mean
