@@ -4,22 +4,32 @@ Every catalogued mistake (renderer.mistakes) that changes the image of the confi
 rendered on two course scenes with fresh seeds, written as the binary's 8-bit PNG, and
 graded (harness.grade, one truth); so are correct renders of the same config.  The
 confusion matrix counts, per mistake, how often the grader names it right, names another
-mistake, says biased without naming one (or only a global scale), or does not call the
-render biased at all; and how often a correct render is blamed on a mistake, which must
-stay at or below the grader's α.
+mistake, leaves it indistinguishable (below), says biased without naming one (or only a
+global scale), or does not call the render biased at all; and how often a correct render
+is blamed on a mistake, which must stay at or below the grader's α.  Mistakes that do not
+change the config's image on a scene (renderer.mistakes: their `applies`) are listed as
+such and not rendered: the grader does not fit them either.
 
 A mistake is *detectable at this spp* when the grader's family, run on its expected image
 (noise-free), has a test whose noncentrality |z| reaches z(α/2N) + z(0.9): a bias the
-family sees with 90% power.  The goal: named right in ≥ 90% of trials for every detectable
-mistake; the others are listed as undetectable.  Beside it the bench says how far each
-mistake stands from the nearest other candidate (`separation`): Σ z² of the difference of
-their expected images in its noise, about what a trial's naming margin averages; below the
-grader's CLEAR_MARGIN this size cannot tell the two images apart, and the mistake is named
-as itself only when the noise happens to favour it.
+family sees with 90% power.  Beside it the bench says how far each mistake stands from
+the nearest other candidate (`separation`): Σ z² of the difference of their expected
+images in its noise, about what a trial's naming margin (a deviance difference) averages.
+Two mistakes less than the grader's CLEAR_MARGIN apart are *indistinguishable on this
+scene*: even a grader told the right answer would need the noise to favour it to name it
+(no_pdf and no_ns_area on CBspheres_lambertian at -l 4: both clip every pixel, the same
+all-white PNG, 0 apart).  A trial there whose grader says `ambiguous` with a tied set that
+holds the true mistake and only candidates within CLEAR_MARGIN of it is counted as
+*indistinguishable here*, not as unnamed; naming one of them is still counted as a wrong
+name.  The goal: named right in ≥ 90% of trials for every mistake on every scene where it
+is detectable and distinguishable; the others are listed as undetectable or
+indistinguishable there.
 
 Sizes: `--full` the course's view, 480×360 at 64 spp, 10 trials; default (`--quick`) the
 -r 120 90 view (the centre of the course's, as the binary narrows it) at 64 spp, 3 trials;
-`--tiny` a bundled scene at -r 32 24 and 16 spp (the CI test).
+`--tiny` a bundled scene at -r 32 24 and 16 spp (the CI test).  Trial t of scene i renders
+its correct image and each mistake under seeds of its own (`trial_seed`), from
+`--seed-base` on: give a fresh base to measure on seeds nothing was tuned on.
 """
 
 from __future__ import annotations
@@ -34,10 +44,11 @@ import numpy as np
 from scipy import stats as sps
 
 from harness import caches, jsonio
+from harness.bench.calibration import upper_bound
 from harness.grade import Grader, build_group
 from harness.grade.calibrate import with_luminance
 from harness.grade.family import run_family
-from harness.grade.mistakes import CLEAR_MARGIN
+from harness.grade.mistakes import AMBIGUOUS, CLEAR_MARGIN
 from harness.grade.submission import read_submission
 from renderer.accel import build_accel
 from renderer.cli import ArgumentParser, run_cli
@@ -52,6 +63,7 @@ from scenes.make_scenes import SCENES_DIR, course_scenes_dir
 
 POWER = 0.9
 SEED_BASE = 0x7E57_0000  # submissions: far from the replicates', the candidates' and users'
+OUTCOMES = ("right", "wrong", "indistinguishable", "unnamed", "missed")
 
 
 @dataclass(frozen=True)
@@ -95,14 +107,16 @@ def detectable(grader: Grader, name: str) -> tuple[bool, float]:
     return max(zs) >= need, max(zs)
 
 
-def separation(grader: Grader, names: list[str]) -> dict[str, tuple[str, float]]:
+def separation(grader: Grader, names: list[str]
+               ) -> dict[str, tuple[str, float, dict[str, float]]]:
     """Per candidate in `names`, the nearest other candidate and how far apart their
     expected PNG images are in this candidate's noise: Σ z² over the luminance blocks of
     the other's expected image tested against this one's null model (noncentralities, no
     noise ratio fitted).  A submission of this mistake beats that candidate's deviance
     (harness.grade.mistakes.deviance) by about this much on average, when the noise ratio
     fitted against the other brings its variance to this one's; one below CLEAR_MARGIN
-    cannot be named clearly at this size (the record keeps it as "margin").  Each
+    cannot be named clearly at this size (the record keeps it as "margin"; all such
+    candidates, with theirs, as "close": those it is indistinguishable from).  Each
     candidate's null model is built at most twice and not kept (one at a time: each holds
     K replicates of the image)."""
     cands = [c for c in grader.candidates if c.judge is None]
@@ -121,26 +135,44 @@ def separation(grader: Grader, names: list[str]) -> dict[str, tuple[str, float]]
             z = (fam.blocks.estimate / fam.blocks.se)[fam.blocks.tested & (fam.blocks.se > 0)]
             apart[o] = float(np.sum(z * z))
         nearest = min(apart, key=apart.get)
-        out[n] = (nearest, apart[nearest])
+        out[n] = (nearest, apart[nearest],
+                  {o: d for o, d in apart.items() if d < CLEAR_MARGIN})
     return out
 
 
-def outcome(grade, truth: str) -> str:
-    """right / wrong:NAME / unnamed / missed for a render of mistake `truth` ("" = none)."""
+def trial_seed(base: int, scene: int, trial: int, trials: int, slot: int) -> int:
+    """The seed of one render: slot 0 the correct render, 1 + i the catalogue's i-th
+    mistake; every (scene, trial, slot) its own seed for any number of trials."""
+    return base + ((scene * trials + trial) * (len(CATALOGUE) + 1) + slot)
+
+
+def outcome(grade, truth: str, close: dict[str, float] | None = None) -> str:
+    """right / wrong:NAME / indistinguishable / unnamed / missed for a render of mistake
+    `truth` ("" = none: ok or the cause blamed).  close: the candidates whose expected
+    images lie within CLEAR_MARGIN (Σ z²) of the true one's on this scene; an `ambiguous`
+    cause whose tied set holds the truth and otherwise only those is `indistinguishable`."""
     if grade.verdict != "biased":
         return "missed" if truth else "ok"
     name = grade.cause["name"] if grade.cause else None
     if name in CATALOGUE or name == "hemisphere_mixup":
         return "right" if name == truth else f"wrong:{name}"
+    tied = set(grade.cause.get("also", ())) if name == AMBIGUOUS else set()
+    if truth in tied and tied - {truth} <= set(close or ()):
+        return "indistinguishable"
     return "unnamed"
 
 
 def run(size: Size, *, trials: int, cache_dir: Path, truth: str, names: list[str] | None,
-        log=print) -> dict:
-    """Render, grade and count; returns the bench's JSON record."""
+        seed_base: int = SEED_BASE, log=print) -> dict:
+    """Render, grade and count; returns the bench's JSON record: per mistake the totals
+    over scenes and, per scene, its outcomes, detectability and nearest other candidate;
+    per scene the mistakes that do not change its image."""
     rows: dict[str, dict] = {}
     correct = {"trials": 0, "blamed": 0, "biased": 0}
+    inapplicable: dict[str, list[str]] = {}
     alpha = 0.01
+    slot = {n: 1 + i for i, n in enumerate(CATALOGUE)}
+    t_start = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
         for si, rel in enumerate(size.scenes):
             path = scene_path(size, rel)
@@ -154,7 +186,9 @@ def run(size: Size, *, trials: int, cache_dir: Path, truth: str, names: list[str
             scene = load(path)
             acc = build_accel(scene)
             fitted = {c.name for c in grader.candidates}
-            chosen = [n for n in CATALOGUE if n in fitted and (names is None or n in names)]
+            wanted = [n for n in CATALOGUE if names is None or n in names]
+            chosen = [n for n in wanted if n in fitted]
+            inapplicable[path.stem] = [n for n in wanted if n not in fitted]
             log(f"{printable(path.name)} {config}: set-up {time.perf_counter() - t0:.0f} s, "
                 f"{len(chosen)} mistakes apply")
 
@@ -164,65 +198,79 @@ def run(size: Size, *, trials: int, cache_dir: Path, truth: str, names: list[str
                 return grader.grade(read_submission(png, cfg.width, cfg.height))
 
             for trial in range(trials):
-                seed = SEED_BASE + 1000 * si + 100 * trial
+                seed = trial_seed(seed_base, si, trial, trials, 0)
                 g = grade(config.with_(seed=seed), "correct")
                 correct["trials"] += 1
                 correct["biased"] += g.verdict == "biased"
                 correct["blamed"] += bool(g.verdict == "biased" and g.cause
                                           and g.cause["name"] in CATALOGUE)
             apart = separation(grader, chosen)
-            for i, name in enumerate(chosen):
+            for name in chosen:
                 seen, z = detectable(grader, name)
-                row = rows.setdefault(name, {"trials": 0, "right": 0, "wrong": {},
-                                             "unnamed": 0, "missed": 0, "detectable": {}})
-                nearest, margin = apart[name]
-                row["detectable"][path.stem] = {"detectable": seen, "max_z": z,
-                                                "nearest": nearest, "margin": margin}
+                nearest, margin, close = apart[name]
+                here = {"detectable": seen, "max_z": z, "nearest": nearest, "margin": margin,
+                        "close": close, "trials": 0, "wrong": {},
+                        **{o: 0 for o in OUTCOMES if o != "wrong"}}
+                row = rows.setdefault(name, {"trials": 0, "wrong": {}, "detectable": {},
+                                             **{o: 0 for o in OUTCOMES if o != "wrong"}})
+                row["detectable"][path.stem] = here
                 for trial in range(trials):
-                    seed = SEED_BASE + 1000 * si + 100 * trial + 1 + i
-                    out = outcome(grade(config.with_(seed=seed, mistake=name), name), name)
-                    row["trials"] += 1
-                    if out.startswith("wrong:"):
-                        row["wrong"][out[6:]] = row["wrong"].get(out[6:], 0) + 1
-                    else:
-                        row[out] += 1
+                    seed = trial_seed(seed_base, si, trial, trials, slot[name])
+                    out = outcome(grade(config.with_(seed=seed, mistake=name), name), name,
+                                  close)
+                    for r in (row, here):
+                        r["trials"] += 1
+                        if out.startswith("wrong:"):
+                            r["wrong"][out[6:]] = r["wrong"].get(out[6:], 0) + 1
+                        else:
+                            r[out] += 1
+                log(f"  {name}: {here['right']}/{trials} right")
     return {"size": size.flags, "scenes": list(size.scenes), "truth": truth,
-            "trials": trials, "alpha": alpha, "power": POWER, "mistakes": rows,
-            "correct": correct}
+            "trials": trials, "k": size.k, "seed_base": seed_base,
+            "seeds": [seed_base, trial_seed(seed_base, len(size.scenes), 0, trials, 0) - 1],
+            "alpha": alpha, "power": POWER, "mistakes": rows, "inapplicable": inapplicable,
+            "correct": correct, "seconds": time.perf_counter() - t_start}
 
 
 def table(record: dict) -> str:
-    """The confusion matrix and the goal, as the terminal shows them."""
+    """The confusion matrix and the goal, as the terminal shows them: per mistake its
+    totals, then per scene its outcomes, the goal's rate with its one-sided 95%
+    Clopper–Pearson lower bound where the goal applies (detectable and distinguishable
+    there), or why it does not."""
     lines = [f"mistakes bench: {record['size']} on {', '.join(record['scenes'])}, truth "
-             f"{record['truth']}, {record['trials']} trial(s) per scene",
-             f"  {'mistake':<18} {'n':>3} {'right':>6} {'wrong':>6} {'unnamed':>8} "
-             f"{'missed':>7}  detectable (max |z|; nearest other, Σz² apart) / wrong names"]
+             f"{record['truth']}, {record['trials']} trial(s) per scene, seeds from "
+             f"{record['seed_base']:#x}",
+             f"  {'mistake':<18} {'n':>3} {'right':>6} {'wrong':>6} {'indist.':>8} "
+             f"{'unnamed':>8} {'missed':>7}  per scene: right/n (95% lower bound) or why "
+             "the goal does not apply; max |z|; nearest other, Σz² apart"]
     goal_met = True
     for name, r in record["mistakes"].items():
-        det = r["detectable"]
-        any_det = any(d["detectable"] for d in det.values())
         wrong = sum(r["wrong"].values())
-        rate = r["right"] / r["trials"] if r["trials"] else 0.0
-        if any_det and rate < 0.9:
-            goal_met = False
-        dtext = ", ".join(f"{s} {'yes' if d['detectable'] else 'no'} ({d['max_z']:.1f}; "
-                          f"{d['nearest']} {d['margin']:+.0f})" for s, d in det.items())
+        parts = []
+        for s, d in r["detectable"].items():
+            if not d["detectable"]:
+                why = "undetectable at this spp"
+            elif d["margin"] < CLEAR_MARGIN:
+                why = f"indistinguishable here from {', '.join(d['close'])}"
+            else:
+                rate = d["right"] / d["trials"] if d["trials"] else 0.0
+                low = 1.0 - upper_bound(d["trials"] - d["right"], d["trials"])
+                goal_met &= rate >= 0.9
+                why = f"{d['right']}/{d['trials']} (≥ {low:.0%})"
+            parts.append(f"{s} {why}; {d['max_z']:.1f}; {d['nearest']} {d['margin']:+.0f}")
         wtext = f"; named {', '.join(f'{k}×{v}' for k, v in r['wrong'].items())}" if wrong else ""
         lines.append(f"  {name:<18} {r['trials']:>3} {r['right']:>6} {wrong:>6} "
-                     f"{r['unnamed']:>8} {r['missed']:>7}  {dtext}{wtext}")
-    undetectable = [n for n, r in record["mistakes"].items()
-                    if not any(d["detectable"] for d in r["detectable"].values())]
+                     f"{r['indistinguishable']:>8} {r['unnamed']:>8} {r['missed']:>7}  "
+                     f"{' | '.join(parts)}{wtext}")
     c = record["correct"]
+    bound = upper_bound(c["blamed"], c["trials"]) if c["trials"] else 1.0
     lines.append(f"  correct renders: {c['trials']}, biased {c['biased']}, blamed on a mistake "
-                 f"{c['blamed']} (α = {record['alpha']})")
-    lines.append(f"  undetectable at this spp: {', '.join(undetectable) or 'none'}")
-    close = [f"{n} ({d['nearest']}, {s})" for n, r in record["mistakes"].items()
-             for s, d in r["detectable"].items()
-             if d["detectable"] and d["margin"] < CLEAR_MARGIN]
-    lines.append(f"  detectable but within the naming margin ({CLEAR_MARGIN:.1f}) of another "
-                 f"candidate: {', '.join(close) or 'none'}")
-    lines.append(f"  goal (detectable mistakes named right in ≥ 90% of trials): "
-                 f"{'met' if goal_met else 'NOT met'}")
+                 f"{c['blamed']} (95% upper bound {bound:.1%}; α = {record['alpha']})")
+    for s, names in record.get("inapplicable", {}).items():
+        lines.append(f"  not fitted on {s} (they do not change this config's image): "
+                     f"{', '.join(names) or 'none'}")
+    lines.append(f"  goal (named right in ≥ 90% of trials wherever detectable and "
+                 f"distinguishable): {'met' if goal_met else 'NOT met'}")
     return "\n".join(lines)
 
 
@@ -235,6 +283,9 @@ def main(argv: list[str]) -> int:
     p.add_argument("--trials", type=int, help="trials per scene and mistake [by size]")
     p.add_argument("--truth", choices=("course", "physical"), default="course")
     p.add_argument("--mistakes", help="comma-separated names (default: every one)")
+    p.add_argument("--seed-base", type=lambda t: int(t, 0), default=SEED_BASE,
+                   help=f"the first submission seed; a fresh base for seeds nothing was "
+                   f"tuned on [{SEED_BASE:#x}]")
     p.add_argument("--cache-dir", type=Path, default=caches.REFERENCE,
                    help="the grader's reference cache")
     p.add_argument("--json", type=Path, default=default_json(),
@@ -248,7 +299,7 @@ def main(argv: list[str]) -> int:
             raise UserError(f"unknown mistake {n!r} (python -m renderer --mistake help)",
                             where="--mistakes")
     record = run(size, trials=args.trials or size.trials, cache_dir=args.cache_dir,
-                 truth=args.truth, names=names)
+                 truth=args.truth, names=names, seed_base=args.seed_base)
     print(table(record))
     write_text(args.json, jsonio.dumps(record, indent=2) + "\n")
     return 0

@@ -31,8 +31,9 @@ SHOWN_DEPTH = 5
 
 
 def detection_rates(path: Path) -> dict[str, dict]:
-    """Per mistake, the bench's figures (trials, named right, its rate, whether it is
-    detectable anywhere); empty without a readable bench JSON."""
+    """Per mistake, the bench's figures (trials, named right, its rate, how many trials it
+    was indistinguishable from another mistake, whether it is detectable anywhere); empty
+    without a readable bench JSON."""
     try:
         record = json.loads(path.read_text(encoding="utf-8"))
         rows = record["mistakes"]
@@ -40,6 +41,7 @@ def detection_rates(path: Path) -> dict[str, dict]:
         return {}
     return {name: {"trials": r["trials"], "right": r["right"],
                    "rate": r["right"] / r["trials"] if r["trials"] else None,
+                   "indistinguishable": r.get("indistinguishable", 0),
                    "detectable": any(d["detectable"] for d in r["detectable"].values()),
                    "size": record.get("size", "")}
             for name, r in rows.items()}
