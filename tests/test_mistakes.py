@@ -153,3 +153,27 @@ def test_tiny_bench_names_mistakes_and_blames_no_correct_render(tmp_path):
     for name in names:
         row = record["mistakes"][name]
         assert row["right"] == row["trials"] == 1, (name, row)
+
+
+def test_bench_counts_only_a_tie_within_the_margin_as_indistinguishable():
+    """harness.bench mistakes: an `ambiguous` cause is "indistinguishable here" only when
+    every other tied candidate's expected image is within the naming margin of the true
+    mistake's (close); a tie with a candidate far apart is a failure to name it, and
+    naming the look-alike is still a wrong name."""
+    from types import SimpleNamespace
+
+    from harness.bench.mistakes import outcome
+
+    def graded(name, also=()):
+        return SimpleNamespace(verdict="biased", cause={"name": name, "also": list(also)})
+
+    close = {"no_ns_area": 0.0}
+    tie = graded("ambiguous", ["no_pdf", "no_ns_area"])
+    assert outcome(tie, "no_pdf", close) == "indistinguishable"
+    assert outcome(tie, "no_pdf", {}) == "unnamed"
+    assert outcome(graded("ambiguous", ["no_pdf", "no_ns_area", "no_cos"]), "no_pdf",
+                   close) == "unnamed"
+    assert outcome(graded("ambiguous", ["no_cos", "no_ns_area"]), "no_pdf", close) == "unnamed"
+    assert outcome(graded("no_ns_area"), "no_pdf", close) == "wrong:no_ns_area"
+    assert outcome(graded("no_pdf"), "no_pdf", close) == "right"
+    assert outcome(SimpleNamespace(verdict="consistent", cause=None), "no_pdf") == "missed"

@@ -163,73 +163,84 @@ def outcome(grade, truth: str, close: dict[str, float] | None = None) -> str:
 
 
 def run(size: Size, *, trials: int, cache_dir: Path, truth: str, names: list[str] | None,
-        seed_base: int = SEED_BASE, log=print) -> dict:
+        seed_base: int = SEED_BASE, log=print, save=None) -> dict:
     """Render, grade and count; returns the bench's JSON record: per mistake the totals
     over scenes and, per scene, its outcomes, detectability and nearest other candidate;
-    per scene the mistakes that do not change its image."""
+    per scene the mistakes that do not change its image.  Every scene's grader is set up
+    first, then the trials run a round at a time over every scene and mistake, and
+    save(record), when given, keeps the record after each round: a run cut short still
+    has the same number of trials of every mistake."""
     rows: dict[str, dict] = {}
     correct = {"trials": 0, "blamed": 0, "biased": 0}
     inapplicable: dict[str, list[str]] = {}
     alpha = 0.01
     slot = {n: 1 + i for i, n in enumerate(CATALOGUE)}
     t_start = time.perf_counter()
+    record = {"size": size.flags, "scenes": list(size.scenes), "truth": truth,
+              "trials": 0, "k": size.k, "seed_base": seed_base,
+              "seeds": [seed_base, trial_seed(seed_base, len(size.scenes), 0, trials, 0) - 1],
+              "alpha": alpha, "power": POWER, "mistakes": rows, "inapplicable": inapplicable,
+              "correct": correct, "seconds": 0.0}
+    setups = []
+    for si, rel in enumerate(size.scenes):
+        path = scene_path(size, rel)
+        if not path.is_file():
+            raise UserError("scene not found (set CS184_SCENES)", path=str(path))
+        config = Config.parse(size.flags, Config(semantics=truth))
+        t0 = time.perf_counter()
+        group = build_group(path, config, k=size.k, ref_spp=None, cache_dir=cache_dir,
+                            refresh=False, alpha=alpha, block=None, resolution=0.05)
+        grader = group.grader
+        scene = load(path)
+        fitted = {c.name for c in grader.candidates}
+        wanted = [n for n in CATALOGUE if names is None or n in names]
+        chosen = [n for n in wanted if n in fitted]
+        inapplicable[path.stem] = [n for n in wanted if n not in fitted]
+        apart = separation(grader, chosen)
+        for name in chosen:
+            seen, z = detectable(grader, name)
+            nearest, margin, close = apart[name]
+            row = rows.setdefault(name, {"trials": 0, "wrong": {}, "detectable": {},
+                                         **{o: 0 for o in OUTCOMES if o != "wrong"}})
+            row["detectable"][path.stem] = {
+                "detectable": seen, "max_z": z, "nearest": nearest, "margin": margin,
+                "close": close, "trials": 0, "wrong": {},
+                **{o: 0 for o in OUTCOMES if o != "wrong"}}
+        setups.append((si, path, config, grader, scene, build_accel(scene), chosen))
+        log(f"{printable(path.name)} {config}: set-up {time.perf_counter() - t0:.0f} s, "
+            f"{len(chosen)} mistakes apply")
     with tempfile.TemporaryDirectory() as tmp:
-        for si, rel in enumerate(size.scenes):
-            path = scene_path(size, rel)
-            if not path.is_file():
-                raise UserError("scene not found (set CS184_SCENES)", path=str(path))
-            config = Config.parse(size.flags, Config(semantics=truth))
-            t0 = time.perf_counter()
-            group = build_group(path, config, k=size.k, ref_spp=None, cache_dir=cache_dir,
-                                refresh=False, alpha=alpha, block=None, resolution=0.05)
-            grader = group.grader
-            scene = load(path)
-            acc = build_accel(scene)
-            fitted = {c.name for c in grader.candidates}
-            wanted = [n for n in CATALOGUE if names is None or n in names]
-            chosen = [n for n in wanted if n in fitted]
-            inapplicable[path.stem] = [n for n in wanted if n not in fitted]
-            log(f"{printable(path.name)} {config}: set-up {time.perf_counter() - t0:.0f} s, "
-                f"{len(chosen)} mistakes apply")
+        for trial in range(trials):
+            for si, path, config, grader, scene, acc, chosen in setups:
+                def grade(cfg: Config, *, grader=grader, scene=scene, acc=acc):
+                    png = Path(tmp) / "submission.png"
+                    write_png(png, render(scene, cfg, accel=acc).mean)
+                    return grader.grade(read_submission(png, cfg.width, cfg.height))
 
-            def grade(cfg: Config, tag: str, *, grader=grader, scene=scene, acc=acc):
-                png = Path(tmp) / f"{tag}.png"
-                write_png(png, render(scene, cfg, accel=acc).mean)
-                return grader.grade(read_submission(png, cfg.width, cfg.height))
-
-            for trial in range(trials):
-                seed = trial_seed(seed_base, si, trial, trials, 0)
-                g = grade(config.with_(seed=seed), "correct")
+                g = grade(config.with_(seed=trial_seed(seed_base, si, trial, trials, 0)))
                 correct["trials"] += 1
                 correct["biased"] += g.verdict == "biased"
                 correct["blamed"] += bool(g.verdict == "biased" and g.cause
                                           and g.cause["name"] in CATALOGUE)
-            apart = separation(grader, chosen)
-            for name in chosen:
-                seen, z = detectable(grader, name)
-                nearest, margin, close = apart[name]
-                here = {"detectable": seen, "max_z": z, "nearest": nearest, "margin": margin,
-                        "close": close, "trials": 0, "wrong": {},
-                        **{o: 0 for o in OUTCOMES if o != "wrong"}}
-                row = rows.setdefault(name, {"trials": 0, "wrong": {}, "detectable": {},
-                                             **{o: 0 for o in OUTCOMES if o != "wrong"}})
-                row["detectable"][path.stem] = here
-                for trial in range(trials):
+                outs = []
+                for name in chosen:
+                    here = rows[name]["detectable"][path.stem]
                     seed = trial_seed(seed_base, si, trial, trials, slot[name])
-                    out = outcome(grade(config.with_(seed=seed, mistake=name), name), name,
-                                  close)
-                    for r in (row, here):
+                    out = outcome(grade(config.with_(seed=seed, mistake=name)), name,
+                                  here["close"])
+                    outs.append(f"{name} {out}")
+                    for r in (rows[name], here):
                         r["trials"] += 1
                         if out.startswith("wrong:"):
                             r["wrong"][out[6:]] = r["wrong"].get(out[6:], 0) + 1
                         else:
                             r[out] += 1
-                log(f"  {name}: {here['right']}/{trials} right")
-    return {"size": size.flags, "scenes": list(size.scenes), "truth": truth,
-            "trials": trials, "k": size.k, "seed_base": seed_base,
-            "seeds": [seed_base, trial_seed(seed_base, len(size.scenes), 0, trials, 0) - 1],
-            "alpha": alpha, "power": POWER, "mistakes": rows, "inapplicable": inapplicable,
-            "correct": correct, "seconds": time.perf_counter() - t_start}
+                log(f"trial {trial} {path.stem}: correct {g.verdict}; {', '.join(outs)}")
+            record["trials"] = trial + 1
+            record["seconds"] = time.perf_counter() - t_start
+            if save is not None:
+                save(record)
+    return record
 
 
 def table(record: dict) -> str:
@@ -298,10 +309,13 @@ def main(argv: list[str]) -> int:
         if n not in CATALOGUE:
             raise UserError(f"unknown mistake {n!r} (python -m renderer --mistake help)",
                             where="--mistakes")
+    def save(record: dict) -> None:
+        write_text(args.json, jsonio.dumps(record, indent=2) + "\n")
+
     record = run(size, trials=args.trials or size.trials, cache_dir=args.cache_dir,
-                 truth=args.truth, names=names, seed_base=args.seed_base)
+                 truth=args.truth, names=names, seed_base=args.seed_base, save=save)
     print(table(record))
-    write_text(args.json, jsonio.dumps(record, indent=2) + "\n")
+    save(record)
     return 0
 
 
