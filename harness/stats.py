@@ -18,6 +18,7 @@ variance has ν_i = ∞).
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -75,6 +76,45 @@ def upsample(block_map: np.ndarray, block: int, shape: tuple[int, int]) -> np.nd
 def t_pvalue(t: np.ndarray, dof: np.ndarray | float) -> np.ndarray:
     """Two-sided p-value of Student's t (normal where dof is infinite)."""
     return np.minimum(1.0, 2.0 * special.stdtr(dof, -np.abs(t)))
+
+
+def skew_corrected_pvalue(t: np.ndarray, dof: np.ndarray | float,
+                          gamma: np.ndarray) -> np.ndarray:
+    """Two-sided p-value of a studentized mean difference t whose numerator has skewness
+    gamma (the third cumulant over the variance to the 3/2, of the mean, not of a sample):
+    Student's p-value with the tail t lies in inflated where skewness makes that tail
+    heavier, never deflated.
+
+    Why: t is studentized by the render's own variance, and a right-skewed estimator's
+    block that has not drawn its rare bright paths has a low mean *and* a small variance, so
+    the lower tail of t is heavier than Student's (Hall, "The Bootstrap and Edgeworth
+    Expansion", 1992, §2.6: P(T ≤ x) = Φ(x) + γ(2x² + 1)φ(x)/6 + O(1/n)).  Its relative
+    error r = γ(2z² + 1)φ(z) / (6Φ(−z)) grows as γz³/3, so at the |t| ≈ 3.5 that a
+    family-wise α = 0.01 over a dozen blocks needs, a mean skewness of 0.1 (well inside
+    Cochran's rule, which was made for 95% intervals) already multiplies the tail by five.
+    The tail is taken as Student's × exp(r): the Edgeworth term to first order, larger
+    than it beyond (exp(r) ≥ 1 + r, so on the safe side), and the shape the self-normalised
+    moderate-deviation theorems give for large |t|.  Those hold up to |t| ≈ 1/γ, where
+    −z²/2 + γz³/3 stops falling; r is held at its value at 0.9/γ beyond, so that p keeps
+    falling as |t| grows (a far larger deficit is never less evidence).  Measured on the
+    studentized mean of exponential and lognormal samples (skewness of the mean 0.1–0.24,
+    estimated from each sample): Student's two-sided p ≤ 10⁻³ came 1.9–5.4× too often,
+    93–99% of them too dark; this p 0.4–1.2× (the exponential cases: tests/test_compare.py).
+    The other tail is left at Student's: deflating it would rest on a skewness that a
+    sample without its rare paths underestimates."""
+    t, dof, gamma = np.broadcast_arrays(np.asarray(t, np.float64),
+                                        np.asarray(dof, np.float64),
+                                        np.asarray(gamma, np.float64))
+    z = np.abs(t)
+    heavier = np.maximum(-np.sign(t) * gamma, 0.0)   # t < 0 and right skew: the heavy side
+    student = special.stdtr(dof, -z)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        zc = np.minimum(z, 0.9 / heavier)            # where the moderate deviations end
+        mills = np.exp(special.log_ndtr(-zc) + 0.5 * zc * zc + 0.5 * np.log(2 * np.pi))
+        r = np.where((heavier > 0) & (student > 0),
+                     heavier * (2 * zc * zc + 1) / (6 * mills), 0.0)
+        tail = np.where(student > 0, student * np.exp(r), 0.0)
+    return np.minimum(1.0, 2.0 * tail)
 
 
 def adjust_pvalues(p: np.ndarray, method: str = "holm") -> np.ndarray:
@@ -156,6 +196,18 @@ class BlockTest:
         is 0)."""
         ref = self.ref_sum
         return np.divide(self.diff_sum, ref, out=np.zeros_like(self.diff_sum), where=ref != 0)
+
+    def skew_corrected(self, gamma: np.ndarray) -> BlockTest:
+        """This test with each block's p-value corrected for the skewness gamma (Hb,Wb) of
+        its mean difference (`skew_corrected_pvalue`), the family adjusted again."""
+        g = np.asarray(gamma, np.float64).reshape(self.npix.shape + (1,) * (self.p.ndim - 2))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = np.where(self.se > 0, self.estimate / self.se,
+                         np.where(self.estimate == 0, 0.0, np.copysign(np.inf, self.estimate)))
+        p = np.where(self.tested, skew_corrected_pvalue(t, self.dof, g), 1.0)
+        p_adj = np.ones_like(p)
+        p_adj[self.tested] = adjust_pvalues(p[self.tested], self.correction)
+        return dataclasses.replace(self, p=p, p_adj=p_adj)
 
     def p_map(self, adjusted: bool = True) -> np.ndarray:
         """The (adjusted) p-value of each pixel's block, (H,W) or (H,W,C); 1 where untested."""

@@ -9,7 +9,15 @@ from PIL import Image
 from scipy import stats
 
 from harness import compare
-from harness.stats import VarianceTerm, adjust_pvalues, block_mean, block_sum, block_test
+from harness.stats import (
+    VarianceTerm,
+    adjust_pvalues,
+    block_mean,
+    block_sum,
+    block_test,
+    skew_corrected_pvalue,
+    t_pvalue,
+)
 from renderer.result import RenderResult
 
 ALBEDO = np.array([0.9, 0.6, 0.3])
@@ -359,6 +367,33 @@ def test_block_skewness_matches_the_sample_theory():
     x = np.random.default_rng(3).exponential(1.0, (16, 16, 64))
     cmp = compare.compare(from_samples(x[..., None] * ALBEDO), exact_constant(ALBEDO), block=8)
     np.testing.assert_allclose(cmp.skewness, 2 / np.sqrt(64 * 64), rtol=0.3)
+
+
+@pytest.mark.parametrize("n", [100, 400])
+def test_the_skew_corrected_p_value_holds_its_level_where_students_does_not(n):
+    """The studentized mean of n exponential samples (skewness 2, the mean's 2/√n, inside
+    Cochran's rule at n = 400): a sample that drew few large values has a low mean and a
+    small variance, so Student's two-sided p ≤ 10⁻³ comes 1.7–3.7× too often, all too
+    dark.  With the skewness estimated from each sample itself the rate is at most α."""
+    rng = np.random.default_rng(11)
+    x = rng.exponential(1.0, (100_000, n))
+    m, s = x.mean(axis=1), x.std(axis=1, ddof=1)
+    t = (m - 1.0) / (s / np.sqrt(n))
+    c = x - m[:, None]
+    gamma = (c**3).mean(axis=1) / (c**2).mean(axis=1) ** 1.5 / np.sqrt(n)
+    alpha = 1e-3
+    assert (t_pvalue(t, n - 1) <= alpha).mean() > 1.5 * alpha
+    assert (skew_corrected_pvalue(t, n - 1, gamma) <= alpha).mean() <= alpha
+
+
+def test_the_skew_correction_only_widens_the_heavy_tail():
+    """Without skewness it is Student's p; with right skew, too dark is less surprising
+    (a larger p) and too bright keeps Student's; infinite t keeps p = 0."""
+    t = np.array([-3.7, 3.7, -np.inf])
+    np.testing.assert_allclose(skew_corrected_pvalue(t, 500.0, 0.0), t_pvalue(t, 500.0))
+    p = skew_corrected_pvalue(t, 500.0, 0.14)
+    assert p[0] > 5 * t_pvalue(t[0], 500.0)
+    assert p[1] == t_pvalue(t[1], 500.0) and p[2] == 0.0
 
 
 @pytest.mark.parametrize("p", [5e-4, 2e-3])

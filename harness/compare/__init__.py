@@ -7,10 +7,12 @@ means over its standard error, with Welch–Satterthwaite degrees of freedom.  T
 the average of independent pixel means, so its variance is the sum of the pixels' variances of
 the mean over P² (see harness.stats for why this, and not the pooled sample variance).
 
-A rejection by a block whose mean is too skewed for the t-test (`block_skewness`,
-SKEW_MAX) is no evidence of bias; harness.pipeline.judge re-tests rejections at more
-samples (`Comparison.confirmation`), and the verdict says `cannot tell` where no stage can
-decide.
+Our estimator's skewness enters each block's p-value (`block_skewness`,
+harness.stats.skew_corrected_pvalue: a right-skewed block that reads too dark is less
+surprising than Student's t says), and a rejection by a block whose mean is too skewed for
+even that correction (SKEW_MAX) is no evidence of bias; harness.pipeline.judge re-tests
+rejections at more samples (`Comparison.confirmation`), and the verdict says `cannot tell`
+where no stage can decide.
 
 An adaptively sampled render (`stopped=True`) is tested on its sums, not its pixel means:
 Wald's identity makes the count-weighted difference exactly unbiased under any stopping
@@ -406,6 +408,8 @@ def compare(test: RenderResult, ref: RenderResult, *, block: int = 8, alpha: flo
     welch = welch_blocks(test, ref, block, alpha, correction, channels=channels, mask=mask,
                          stopped=stopped)
     skew = block_skewness(test, welch, stopped) if channels == "luminance" else None
+    if skew is not None:
+        welch = welch.skew_corrected(skew)
     return Comparison(welch, metrics(test.mean, ref.mean) if measure else {}, test.mean,
                       ref.mean, channels,
                       stopped, spp=int(test.count.max(initial=0)), skewness=skew)
