@@ -119,20 +119,25 @@ def judge(run: SceneRun, config: Config, ref_spp: int, ours: Callable[[Config], 
     a rejection is re-tested with CONFIRM_FACTOR × our samples under fresh seeds
     (harness.plan.confirm_config), against a fresh reference of CONFIRM_FACTOR × its spp,
     where a block mean's skewness is a quarter; a rejection there is tested again the same
-    way, up to CONFIRM_STAGES times.  The last stage decides: `consistent` if it does not
-    reject, `biased` if it rejects in a block whose mean is near enough to normal
+    way, up to CONFIRM_STAGES times, also where only too-skewed blocks reject (more samples
+    make a mean less skewed; stopping there is how a real 2–5% bias on
+    CBspheres_microfacet_al_ag `-m 2` came out `cannot tell` in 2 of 8 trials).  Every
+    stage's block p-values allow for our estimator's skewness
+    (harness.stats.skew_corrected_pvalue): at the |t| a family-wise test needs, even that
+    quarter multiplies the tail several times.  The last stage decides: `consistent` if it
+    does not reject, `biased` if it rejects in a block whose mean is near enough to normal
     (harness.compare.SKEW_MAX), `cannot tell` if every block it rejects is too skewed, or if
-    the next stage would pass CONFIRM_BUDGET samples.  Each stage is a valid level-α test
-    on its own, so the procedure's false-alarm rate is at most its last stage's:
-    P(all reject) ≤ P(last rejects) ≤ α, whatever the earlier ones do; a real bias passes
-    them all (each has more samples than the one before)."""
+    the next stage would pass CONFIRM_BUDGET samples.  Each stage is a valid level-α test on
+    its own, so the procedure's false-alarm rate is at most its last stage's: P(all reject)
+    ≤ P(last rejects) ≤ α, whatever the earlier ones do; a real bias passes them all (each
+    has more samples than the one before)."""
     test = ours(config)
     ref = render_reference(run, config, ref_spp, cache_dir=cache_dir, refresh=refresh)
     first = compare(test, ref, block=block, alpha=alpha, stopped=config.adaptive)
     stage, cfg = first, config
     for _ in range(CONFIRM_STAGES):
-        if not stage.welch.reject or (stage is not first and stage.verdict != "biased"):
-            break   # consistent, or only too-skewed blocks reject: nothing to confirm
+        if not stage.welch.reject:
+            break   # consistent: nothing to confirm
         cfg = confirm_config(cfg)
         spp = ref_spp * CONFIRM_FACTOR
         if cfg.width * cfg.height * (cfg.spp + spp) > CONFIRM_BUDGET:

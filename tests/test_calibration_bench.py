@@ -77,8 +77,39 @@ def test_the_trials_resume_from_their_cache(result):
     run = SceneRun.load(next(p for p in bundled_scenes() if p.stem == "cornell_empty"),
                         view=PRESET.view)
     planned = {p.name: p for p in run.plan(PRESET).configs}["direct_light"]
-    path = cal._trial_cache(run, planned.config, PRESET, TINY.power_last)
+    path = cal._trial_cache(run, planned.config, PRESET, TINY.power_last, cal.TRIAL_SEED)
     assert len(json.loads(path.read_text())) == TINY.trials
+
+
+def test_the_procedure_confirms_skewed_stages_and_the_last_one_decides(monkeypatch):
+    """As harness.pipeline.judge: a stage rejected only by too-skewed blocks is confirmed
+    at more samples, not stopped at `cannot tell`; only the last stage's skewness can
+    make the verdict `cannot tell`, and any stage that does not reject makes it
+    `consistent`.  Stages here are (rejects, rejects in a block the skewness rule trusts)."""
+    monkeypatch.setattr(cal, "rejected_validly", lambda stage, alpha: stage)
+    skewed, valid, quiet = (True, False), (True, True), (False, False)
+    assert cal.procedure([skewed], 0.01) == "pending"
+    assert cal.procedure([valid, skewed], 0.01) == "pending"
+    assert cal.procedure([valid, skewed, skewed], 0.01) == "cannot tell"
+    assert cal.procedure([skewed, skewed, valid], 0.01) == "biased"
+    assert cal.procedure([valid, quiet], 0.01) == "consistent"
+
+
+def test_every_stage_has_a_reference_of_its_own_far_sharper_than_it(monkeypatch):
+    """The last stage renders CONFIRM_FACTOR² × the spp: judged against the first stage's
+    reference, that reference would hold most of its variance, and its one error would be
+    shared by every trial's deciding test.  Each stage gets its own, with at least
+    REFERENCE_BOOST × the stage's spp, under seeds of its own."""
+    asked = []
+    monkeypatch.setattr(cal, "render_reference",
+                        lambda run, cfg, spp, cache_dir: asked.append((cfg, spp)))
+    config = PRESET.base()
+    for k in range(cal.CONFIRM_STAGES + 1):
+        cal.stage_reference(None, config, k, PRESET, None)
+    ours = [PRESET.spp * cal.CONFIRM_FACTOR**k for k in range(cal.CONFIRM_STAGES + 1)]
+    assert all(spp >= cal.REFERENCE_BOOST * n for (_, spp), n in zip(asked, ours, strict=True))
+    assert asked[0][1] == cal.REFERENCE_BOOST * PRESET.ref_spp
+    assert len({cfg.seed for cfg, _ in asked}) == len(asked)
 
 
 def test_the_report_section_reads_the_json(result, tmp_path):

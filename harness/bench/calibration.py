@@ -5,12 +5,12 @@ seeds that nothing was tuned on (TRIAL_SEED onwards: no test, gate, preset or bl
 uses them), and prints and writes (`calibration.json`) for each planned config:
 
 - **Gate false alarms.**  `trials` of our renders of the config at the gates' preset, each
-  judged by the gates' staged procedure (harness.pipeline.judge) against one fixed
-  high-spp Mitsuba reference: the rate of `biased` at α = 0.01, 1e-3 and 1e-4 with its
-  one-sided 95% Clopper–Pearson upper bound, split by sign (too dark / too bright), the
-  `cannot tell` rate, and the first stage's block p-values (their histogram and the lower
-  tail of their QQ plot, with its 95% band), so the report can show whether the test is
-  valid below the levels a few hundred trials resolve.
+  judged by the gates' staged procedure (harness.pipeline.judge) against fixed high-spp
+  Mitsuba references, one per stage (`stage_reference`): the rate of `biased` at α = 0.01,
+  1e-3 and 1e-4 with its one-sided 95% Clopper–Pearson upper bound, split by sign (too
+  dark / too bright), the `cannot tell` rate, and the first stage's block p-values (their
+  histogram and the lower tail of their QQ plot, with its 95% band), so the report can
+  show whether the test is valid below the levels a few hundred trials resolve.
 - **Gate power.**  The first `power_trials` of the same renders with a transport-only bias:
   every pixel that does not see an emitter scaled by 1 − b (emission itself is never
   scaled: no real bug scales the light) for b in BIASES, judged the same way: the rate of
@@ -19,7 +19,7 @@ uses them), and prints and writes (`calibration.json`) for each planned config:
   than all the others of a trial together; it is rendered for the first `power_last`
   trials that need it per bias (at α = 0.01), and for the rest its outcome is estimated
   from those (`power_rate`), which is unbiased because each stage renders under its own
-  seeds and so, against the one fixed reference, is independent of the stages before it.
+  seeds and so, against its fixed reference, is independent of the stages before it.
   (At a smaller α, where none of those needed it but some others do, the others count as
   not found: a lower bound, and the counts say so.)  The
   correct renders (b = 0) always take every stage they need: the false-alarm rates are
@@ -75,13 +75,14 @@ from renderer.imageio import encode_cs184
 from renderer.result import RenderResult
 from scenes.make_scenes import bundled_scenes, course_scenes_dir
 
-FORMAT = 2  # 2: verdicts may be "pending" (the last stage left to power_rate), "reached"
+FORMAT = 3  # 2: verdicts may be "pending" (the last stage left to power_rate), "reached";
+#            3: a reference per stage, skew-corrected p-values, skewed stages confirmed
 TRIAL_SEED = 7_000_000     # trial i renders under seed TRIAL_SEED + i
 GRADER_SEED = 0x7A11_0000  # grader calibration c uses replicate seeds from GRADER_SEED + 64·c
 ALPHAS = (1e-2, 1e-3, 1e-4)
 BIASES = (0.005, 0.01, 0.02, 0.05, 0.10)
 GRADER_BIASES = (0.01, 0.02, 0.03, 0.05)
-REFERENCE_BOOST = 16       # the fixed reference has this many times the preset's ref spp
+REFERENCE_BOOST = 16       # a fixed reference's spp per spp of what it judges (stage_reference)
 CONFIDENCE = 0.95
 GLOSSY = ("CBspheres_microfacet_al_ag", "CBbunny_microfacet_cu")
 CACHE = caches.ROOT / "bench-calibration"
@@ -125,15 +126,11 @@ def rejected_validly(cmp: Comparison, alpha: float) -> tuple[bool, bool]:
 def procedure(chain: list[Comparison], alpha: float) -> str:
     """The gates' verdict at level α from the stages rendered so far (harness.pipeline.judge,
     re-run at another α without re-rendering): "pending" when it needs another stage."""
-    if not rejected_validly(chain[0], alpha)[0]:
+    if not all(rejected_validly(stage, alpha)[0] for stage in chain):
         return "consistent"
-    for stage in chain[1:]:
-        rej, valid = rejected_validly(stage, alpha)
-        if not rej:
-            return "consistent"
-        if not valid:
-            return "cannot tell"
-    return "biased" if len(chain) > CONFIRM_STAGES else "pending"
+    if len(chain) <= CONFIRM_STAGES:
+        return "pending"
+    return "biased" if rejected_validly(chain[-1], alpha)[1] else "cannot tell"
 
 
 def transport_scaled(result: RenderResult, keep: np.ndarray, factor: float) -> RenderResult:
@@ -149,10 +146,31 @@ def _sees_a_light(run: SceneRun, config: Config, ref_cache: Path) -> np.ndarray:
     return luminance(seen.mean) > 0
 
 
-def _trial_cache(run: SceneRun, config: Config, preset: Preset, power_last: int) -> Path:
+def stage_reference(run: SceneRun, config: Config, stage: int, preset: Preset,
+                    ref_cache: Path) -> RenderResult:
+    """The fixed reference that stage `stage` (0: the first) of every trial of `config` is
+    judged against: REFERENCE_BOOST × the spp of the stage's own render, and never fewer
+    than REFERENCE_BOOST × the preset's reference spp (the first stage's, as before), so
+    it holds at most a seventeenth of a stage's variance.
+
+    Why one per stage: one reference for all stages held, at the last stage (our render at
+    CONFIRM_FACTOR² × the spp), four fifths of the variance; its own error was then shared
+    by every trial's deciding test.  On CBspheres_microfacet_al_ag `-m 2` it was 0.9%
+    (2.7 of its standard errors) too bright in one block against an independent render of
+    16× its spp, and that block was where the false alarms fell."""
+    cfg = config
+    for _ in range(stage):
+        cfg = confirm_config(cfg)
+    spp = REFERENCE_BOOST * max(preset.ref_spp, cfg.spp)
+    return render_reference(run, cfg, spp, cache_dir=ref_cache)
+
+
+def _trial_cache(run: SceneRun, config: Config, preset: Preset, power_last: int,
+                 trial_seed: int) -> Path:
     cfg = config.key()
     cfg.pop("seed")
     key = identity.key({"format": FORMAT, "scene": identity.scene_digest(run.scene),
+                        "trial_seed": trial_seed,
                         "config": cfg, "preset": preset.name, "biases": list(BIASES),
                         "power_last": power_last,
                         "stages": CONFIRM_STAGES, "factor": CONFIRM_FACTOR,
@@ -161,22 +179,26 @@ def _trial_cache(run: SceneRun, config: Config, preset: Preset, power_last: int)
 
 
 def gate_trials(run: SceneRun, config: Config, preset: Preset, size: Size, *,
-                ref_cache: Path) -> list[dict]:
+                ref_cache: Path, trial_seed: int = TRIAL_SEED) -> list[dict]:
     """The trials of one config, from the cache as far as it goes, then rendered.  Each
     records per bias and α its verdict ("pending" where the last stage was left to
     `power_rate`) and whether it reached the last stage and rendered it."""
-    path = _trial_cache(run, config, preset, size.power_last)
+    path = _trial_cache(run, config, preset, size.power_last, trial_seed)
     done = json.loads(path.read_text()) if path.is_file() else []
     if len(done) >= size.trials:
         return done[: size.trials]
-    ref = render_reference(run, config, preset.ref_spp * REFERENCE_BOOST, cache_dir=ref_cache)
+    refs: list[RenderResult] = []
     keep = _sees_a_light(run, config, ref_cache)
     for i in range(len(done), size.trials):
-        cfg = config.with_(seed=TRIAL_SEED + i)
+        cfg = config.with_(seed=trial_seed + i)
         biases = (0.0, *BIASES) if i < size.power_trials else (0.0,)
         chains: dict[float, list[Comparison]] = {b: [] for b in biases}
         while cfg is not None:
             stage = render_ours(run, cfg)
+            k = len(chains[0.0])
+            if k == len(refs):
+                refs.append(stage_reference(run, config, k, preset, ref_cache))
+            ref = refs[k]
             for b in biases:
                 chains[b].append(compare(transport_scaled(stage, keep, 1 - b), ref,
                                          block=preset.block, stopped=cfg.adaptive,
@@ -186,7 +208,7 @@ def gate_trials(run: SceneRun, config: Config, preset: Preset, size: Size, *,
                       and (b == 0.0 or len(chains[b]) < CONFIRM_STAGES
                            or _reached(done, b, first) < size.power_last)]
             cfg = confirm_config(cfg) if wanted else None
-        trial = {"seed": TRIAL_SEED + i, "verdicts": {
+        trial = {"seed": trial_seed + i, "verdicts": {
             f"{b:g}": {f"{a:g}": procedure(c, a) for a in ALPHAS} for b, c in chains.items()},
             "reached": {f"{b:g}": {f"{a:g}": len(c) > CONFIRM_STAGES
                                    and procedure(c[:CONFIRM_STAGES], a) == "pending"
@@ -324,17 +346,19 @@ def scene_paths(glossy: bool = True) -> list[Path]:
 
 
 def run_bench(size: Size, preset: Preset, *, ref_cache: Path = caches.REFERENCE,
-              scenes: list[Path] | None = None, grader: bool = True) -> dict:
+              scenes: list[Path] | None = None, grader: bool = True,
+              trial_seed: int = TRIAL_SEED) -> dict:
     t0 = time.perf_counter()
     result = {"preset": preset.name, "alphas": list(ALPHAS), "biases": list(BIASES),
-              "trial_seed": TRIAL_SEED, "confirm_factor": CONFIRM_FACTOR, "configs": []}
+              "trial_seed": trial_seed, "confirm_factor": CONFIRM_FACTOR, "configs": []}
     for path in scenes or scene_paths():
         run = SceneRun.load(path, view=preset.view)
         for planned in run.plan(preset).configs:
             if size.configs is not None and planned.name not in size.configs:
                 continue
             t = time.perf_counter()
-            trials = gate_trials(run, planned.config, preset, size, ref_cache=ref_cache)
+            trials = gate_trials(run, planned.config, preset, size, ref_cache=ref_cache,
+                                 trial_seed=trial_seed)
             summary = summarize_gate(trials)
             result["configs"].append({"scene": run.name, "config": planned.name,
                                       "args": str(planned.config), **summary,
@@ -379,6 +403,11 @@ def main(argv: list[str]) -> int:
                          "microfacet scenes)")
     ap.add_argument("--trials", type=limits.flag("--trials"),
                     help="trials per config (default: 40 with --quick, else 200)")
+    ap.add_argument("--configs", nargs="+", metavar="NAME",
+                    help="planned configs to measure (default: 3 with --quick, else all)")
+    ap.add_argument("--trial-seed", type=limits.flag("--seed"), default=TRIAL_SEED,
+                    help="trial i renders under this seed + i (default: %(default)s); "
+                         "another range gives fresh seeds, which nothing was tuned on")
     ap.add_argument("--out", type=Path, default=SOURCE,
                     help="the JSON to write (default: %(default)s, which the report reads)")
     ap.add_argument("--no-grader", action="store_true", help="only the gates")
@@ -396,6 +425,8 @@ def main(argv: list[str]) -> int:
         size = replace(size, trials=args.trials,
                        power_trials=min(size.power_trials, args.trials),
                        power_last=min(size.power_last, args.trials))
+    if args.configs:
+        size = replace(size, configs=tuple(args.configs))
     t0 = time.perf_counter()
     if args.course_power:
         run = SceneRun.load(course_scenes_dir() / "sky" / "CBspheres_lambertian.dae")
@@ -406,7 +437,7 @@ def main(argv: list[str]) -> int:
         result = {**previous, "course_power": {**power, "seconds": time.perf_counter() - t0}}
     else:
         result = run_bench(size, PRESETS[args.preset], scenes=args.scenes,
-                           grader=not args.no_grader)
+                           grader=not args.no_grader, trial_seed=args.trial_seed)
         result["size"] = "quick" if args.quick else "full"
         if "course_power" in previous:
             result["course_power"] = previous["course_power"]
