@@ -50,13 +50,7 @@ from numba import carray, njit, prange, types
 from numba.core import cgutils
 from numba.extending import intrinsic
 
-from renderer.intersect import (
-    SPHERE_WIDTH,
-    TRI_WIDTH,
-    ray_sphere_at,
-    sphere_rows,
-    triangle_rows,
-)
+from renderer.intersect import TRI_WIDTH, ray_sphere_at
 from renderer.scene import Scene
 
 MAX_DEPTH = 64  # the build never makes a deeper binary tree
@@ -402,7 +396,7 @@ def _collapse(bounds, child, count, box, link, order):
     resident."""
     _clear_record(box, link, 0)
     if count[0] >= 0:  # the root is a leaf
-        _set_child(box, link, 0, 0, bounds, 0, child[0], count[0])
+        _set_child(box, link, 0, 0, bounds, 0, 0, count[0])
         _octant_orders(np.zeros((WIDTH, 8), np.int64), 1, order[0])
         return 1
     kids = np.empty(WIDTH, np.int64)
@@ -438,7 +432,7 @@ def _collapse(bounds, child, count, box, link, order):
         for j in range(nk):
             k = kids[j]
             if count[k] >= 0:
-                _set_child(box, link, rec, j, bounds, k, child[k], count[k])
+                _set_child(box, link, rec, j, bounds, k, k, count[k])
             else:
                 _set_child(box, link, rec, j, bounds, k, n_rec, -1)
                 _clear_record(box, link, n_rec)
@@ -464,9 +458,28 @@ def _packet_count(order, child, count, n_tri):
 
 
 @njit(cache=True)
-def _pack(order, child, count, n_tri, rows, data, index, slot):
+def _link_leaves(link, n_rec, child, count):
+    """Point the records' leaf children at their packets: `_collapse` runs before
+    `_pack` (so the binary tree's float64 boxes are freed before the packets exist) and
+    links a leaf child to its binary node; `_pack` has since set that node's (first
+    packet, packet count).  Only a leaf with primitives has a positive count there:
+    unused slots keep their zero links, as does an empty scene's root leaf (0 packets
+    from packet 0, what `_pack` gives it)."""
+    for rec in range(n_rec):
+        for j in range(WIDTH):
+            if link[rec, 7, j] > 0:
+                k = link[rec, 6, j]
+                link[rec, 6, j], link[rec, 7, j] = child[k], count[k]
+
+
+@njit(cache=True)
+def _pack(order, child, count, tv, sphere_c, sphere_r, data, index, slot):
     """Store each leaf's primitives (order[child:child+count]) as packets in data/index,
-    triangles first, and make its link (first packet, packet count)."""
+    triangles first, and make its link (first packet, packet count).  The rows are made
+    here from the scene's arrays (renderer.intersect's `triangle_rows`: v0, v1 − v0, v2 − v0;
+    `sphere_rows`: centre and radius; the same float64 expressions) rather than from a (P, 9) table
+    made first: at 1M triangles that table was 69 MiB more at the build's peak."""
+    n_tri = tv.shape[0]
     g = 0
     for node in range(child.shape[0]):
         if count[node] < 0:
@@ -480,7 +493,15 @@ def _pack(order, child, count, n_tri, rows, data, index, slot):
                     continue
                 if lane == LANES:
                     g, lane = g + 1, 0
-                data[g - 1, :, lane] = rows[p]
+                if spheres:
+                    for a in range(3):
+                        data[g - 1, a, lane] = sphere_c[p - n_tri, a]
+                    data[g - 1, 3, lane] = sphere_r[p - n_tri]
+                else:
+                    for a in range(3):
+                        data[g - 1, a, lane] = tv[p, 0, a]
+                        data[g - 1, 3 + a, lane] = tv[p, 1, a] - tv[p, 0, a]
+                        data[g - 1, 6 + a, lane] = tv[p, 2, a] - tv[p, 0, a]
                 index[g - 1, lane] = p
                 slot[p] = (g - 1) * LANES + lane
                 lane += 1
@@ -502,27 +523,29 @@ def build_accel(scene: Scene, method: str = "sah", max_leaf_size: int = 4) -> Ac
         raise ValueError(f"unknown BVH method {method!r}; choose one of {sorted(METHODS)}")
     if max_leaf_size < 1:
         raise ValueError(f"max_leaf_size must be >= 1, got {max_leaf_size}")
-    tv = scene.tri_vertices
+    tv = np.ascontiguousarray(scene.tri_vertices, np.float64)
     n_tri = scene.n_triangles
-    data = np.zeros((n_tri + scene.n_spheres, TRI_WIDTH))
-    data[:n_tri] = triangle_rows(tv)
-    data[n_tri:, :SPHERE_WIDTH] = sphere_rows(scene.sphere_center, scene.sphere_radius)
     r = scene.sphere_radius[:, None]
     pmin = np.ascontiguousarray(np.concatenate([tv.min(axis=1), scene.sphere_center - r]))
     pmax = np.ascontiguousarray(np.concatenate([tv.max(axis=1), scene.sphere_center + r]))
     cent = 0.5 * (pmin + pmax)
     order, bounds, child, count, depth = _build(pmin, pmax, cent, METHODS[method],
                                                 int(max_leaf_size))
+    del pmin, pmax, cent  # (P, 3) each: free before the packets are made
+    box = _aligned((max(bounds.shape[0] // 2, 1), 8, WIDTH), np.float32)  # 32·WIDTH bytes
+    link = box.view(np.int32)
+    octant_order = np.empty((box.shape[0], 8), np.int32)
+    n_rec = _collapse(bounds, child, count, box, link, octant_order)
+    n_nodes = int(bounds.shape[0])
+    del bounds  # (N, 6) float64: free before the packets are made
     n_packets = _packet_count(order, child, count, n_tri)
     packets = _aligned((max(n_packets, 1), TRI_WIDTH, LANES), np.float64)
     packets[:] = np.nan
     index = np.full((max(n_packets, 1), LANES), -1, np.int32)
     slot = np.empty(order.shape[0], np.int32)
-    _pack(order, child, count, n_tri, data, packets, index, slot)
-    box = _aligned((max(bounds.shape[0] // 2, 1), 8, WIDTH), np.float32)  # 32·WIDTH bytes
-    link = box.view(np.int32)
-    octant_order = np.empty((box.shape[0], 8), np.int32)
-    n_rec = _collapse(bounds, child, count, box, link, octant_order)
+    _pack(order, child, count, tv, np.ascontiguousarray(scene.sphere_center, np.float64),
+          np.ascontiguousarray(scene.sphere_radius, np.float64), packets, index, slot)
+    _link_leaves(link, n_rec, child, count)
     return Accel(
         prim_data=packets[:n_packets],
         prim_index=index[:n_packets],
@@ -534,7 +557,7 @@ def build_accel(scene: Scene, method: str = "sah", max_leaf_size: int = 4) -> Ac
         node_link=link[:n_rec],
         node_order=octant_order[:n_rec],
         n_tri=n_tri,
-        n_nodes=int(bounds.shape[0]),
+        n_nodes=n_nodes,
         depth=int(depth),
     )
 
