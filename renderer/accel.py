@@ -50,7 +50,7 @@ from numba import carray, njit, prange, types
 from numba.core import cgutils
 from numba.extending import intrinsic
 
-from renderer.intersect import TRI_WIDTH, ray_sphere_at
+from renderer.intersect import SPHERE_WIDTH, TRI_WIDTH, ray_sphere_at
 from renderer.scene import Scene
 
 MAX_DEPTH = 64  # the build never makes a deeper binary tree
@@ -119,7 +119,7 @@ class Accel(NamedTuple):
 # ----------------------------------------------------------------------------- build
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _half_area(lx, ly, lz, hx, hy, hz):
     ex, ey, ez = hx - lx, hy - ly, hz - lz
     if ex < 0.0:  # empty box
@@ -127,7 +127,7 @@ def _half_area(lx, ly, lz, hx, hy, hz):
     return ex * ey + ey * ez + ez * ex
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _range_bounds(order, start, end, pmin, pmax, cent, out):
     """out[0:6] = box of the primitives, out[6:12] = box of their centroids."""
     for j in range(3):
@@ -148,7 +148,7 @@ def _bin(c, lo, scale):
     return int(min((c - lo) * scale, SAH_BINS - 1.0))
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _partition_mean(order, start, end, cent, axis, split):
     """Move primitives with centroid < split to the front; return the split point."""
     i, j = start, end - 1
@@ -161,7 +161,7 @@ def _partition_mean(order, start, end, cent, axis, split):
     return i
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _partition_bin(order, start, end, cent, axis, lo, scale, split_bin):
     """Move primitives in SAH bins below split_bin to the front; return the split point."""
     i, j = start, end - 1
@@ -268,14 +268,14 @@ def _choose_split(order, start, end, pmin, pmax, cent, cb, method, depth, max_le
     return mid
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _f32_down(x):
     """The largest float32 ≤ x (boxes stored in float32 must still contain the prims)."""
     y = np.float32(x)
     return np.nextafter(y, np.float32(-np.inf)) if y > x else y
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _f32_up(x):
     y = np.float32(x)
     return np.nextafter(y, np.float32(np.inf)) if y < x else y
@@ -299,14 +299,15 @@ def _build(pmin, pmax, cent, method, max_leaf):
     # work items (node, start, end, depth); depth first, so the stack never holds more
     # than one pending sibling per level
     stack = np.empty((2 * MAX_DEPTH + 4, 4), np.int64)
-    stack[0] = (0, 0, n_prim, 0)
+    stack[0, 0], stack[0, 1], stack[0, 2], stack[0, 3] = 0, 0, n_prim, 0
     sp, n_nodes, max_depth = 1, 1, 0
     while sp > 0:
         sp -= 1
         node, start, end, depth = stack[sp]
         max_depth = max(max_depth, depth)
         _range_bounds(order, start, end, pmin, pmax, cent, cb)
-        bounds[node, :] = cb[:6]
+        for j in range(6):  # (not a slice assignment: see the stack's stores below)
+            bounds[node, j] = cb[j]
         n = end - start
         # the homework stops at max_leaf_size; SAH may still split a small node that
         # mixes far-apart primitives (two walls in one leaf would be tested by every ray)
@@ -320,13 +321,16 @@ def _build(pmin, pmax, cent, method, max_leaf):
         c = n_nodes
         n_nodes += 2
         child[node], count[node] = c, -1
-        stack[sp] = (c + 1, mid, end, depth + 1)
-        stack[sp + 1] = (c, start, mid, depth + 1)
+        # (element stores: storing a tuple into a row, like a slice assignment, compiles
+        # numba's shape-mismatch message formatting, seconds of a cold start)
+        stack[sp, 0], stack[sp, 1], stack[sp, 2], stack[sp, 3] = c + 1, mid, end, depth + 1
+        stack[sp + 1, 0], stack[sp + 1, 1] = c, start
+        stack[sp + 1, 2], stack[sp + 1, 3] = mid, depth + 1
         sp += 2
     return order, bounds[:n_nodes], child[:n_nodes], count[:n_nodes], max_depth
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _set_child(box, link, rec, j, bounds, b, ref, cnt):
     """Store child j of record rec: binary node b's box (rounded outwards to float32,
     structure-of-arrays) and its link (ref, cnt)."""
@@ -337,7 +341,7 @@ def _set_child(box, link, rec, j, bounds, b, ref, cnt):
     link[rec, 7, j] = cnt
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _split_keys(keys, depth, lo, hi, bounds, c):
     """A record being collapsed puts sibling binary nodes c and c + 1 in slots lo and
     hi, where their parent was (slot lo).  Both inherit the parent's front-to-back key
@@ -360,7 +364,7 @@ def _split_keys(keys, depth, lo, hi, bounds, c):
     depth[hi] = depth[lo]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _octant_orders(keys, nk, out):
     """out[octant] = the record's child slots in front-to-back order for that direction
     octant: the slot of rank p (RANK_BITS bits) at bit RANK_BITS·p; unused slots
@@ -377,7 +381,7 @@ def _octant_orders(keys, nk, out):
         out[octant] = rank
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _clear_record(box, link, rec):
     """Record rec with every child slot unused: empty boxes, zero links."""
     box[rec, :3] = np.inf
@@ -403,7 +407,7 @@ def _collapse(bounds, child, count, box, link, order):
     keys = np.empty((WIDTH, 8), np.int64)
     depth = np.empty(WIDTH, np.int64)
     stack = np.empty(((WIDTH - 1) * MAX_DEPTH + 4, 2), np.int64)  # (binary node, record)
-    stack[0] = (0, 0)
+    stack[0, 0], stack[0, 1] = 0, 0
     sp, n_rec = 1, 1
     while sp > 0:
         sp -= 1
@@ -436,7 +440,7 @@ def _collapse(bounds, child, count, box, link, order):
             else:
                 _set_child(box, link, rec, j, bounds, k, n_rec, -1)
                 _clear_record(box, link, n_rec)
-                stack[sp] = (k, n_rec)
+                stack[sp, 0], stack[sp, 1] = k, n_rec
                 sp += 1
                 n_rec += 1
     return n_rec
@@ -497,6 +501,8 @@ def _pack(order, child, count, tv, sphere_c, sphere_r, data, index, slot):
                     for a in range(3):
                         data[g - 1, a, lane] = sphere_c[p - n_tri, a]
                     data[g - 1, 3, lane] = sphere_r[p - n_tri]
+                    for r in range(SPHERE_WIDTH, TRI_WIDTH):  # as the table's zero fill
+                        data[g - 1, r, lane] = 0.0
                 else:
                     for a in range(3):
                         data[g - 1, a, lane] = tv[p, 0, a]
