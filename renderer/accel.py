@@ -479,10 +479,12 @@ def _link_leaves(link, n_rec, child, count):
 @njit(cache=True)
 def _pack(order, child, count, tv, sphere_c, sphere_r, data, index, slot):
     """Store each leaf's primitives (order[child:child+count]) as packets in data/index,
-    triangles first, and make its link (first packet, packet count).  The rows are made
-    here from the scene's arrays (renderer.intersect's `triangle_rows`: v0, v1 − v0, v2 − v0;
-    `sphere_rows`: centre and radius; the same float64 expressions) rather than from a (P, 9) table
-    made first: at 1M triangles that table was 69 MiB more at the build's peak."""
+    triangles first, and make its link (first packet, packet count).
+
+    The rows are computed here from the scene's arrays, the same float64 expressions as
+    renderer.intersect's `triangle_rows` (v0, v1 − v0, v2 − v0) and `sphere_rows`
+    (centre, radius), rather than copied from a (P, 9) table made first: at 1M
+    triangles that table would add 69 MiB to the build's peak memory."""
     n_tri = tv.shape[0]
     g = 0
     for node in range(child.shape[0]):
