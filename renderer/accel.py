@@ -50,13 +50,7 @@ from numba import carray, njit, prange, types
 from numba.core import cgutils
 from numba.extending import intrinsic
 
-from renderer.intersect import (
-    SPHERE_WIDTH,
-    TRI_WIDTH,
-    ray_sphere_at,
-    sphere_rows,
-    triangle_rows,
-)
+from renderer.intersect import SPHERE_WIDTH, TRI_WIDTH, ray_sphere_at
 from renderer.scene import Scene
 
 MAX_DEPTH = 64  # the build never makes a deeper binary tree
@@ -125,7 +119,7 @@ class Accel(NamedTuple):
 # ----------------------------------------------------------------------------- build
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _half_area(lx, ly, lz, hx, hy, hz):
     ex, ey, ez = hx - lx, hy - ly, hz - lz
     if ex < 0.0:  # empty box
@@ -133,7 +127,7 @@ def _half_area(lx, ly, lz, hx, hy, hz):
     return ex * ey + ey * ez + ez * ex
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _range_bounds(order, start, end, pmin, pmax, cent, out):
     """out[0:6] = box of the primitives, out[6:12] = box of their centroids."""
     for j in range(3):
@@ -154,7 +148,7 @@ def _bin(c, lo, scale):
     return int(min((c - lo) * scale, SAH_BINS - 1.0))
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _partition_mean(order, start, end, cent, axis, split):
     """Move primitives with centroid < split to the front; return the split point."""
     i, j = start, end - 1
@@ -167,7 +161,7 @@ def _partition_mean(order, start, end, cent, axis, split):
     return i
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _partition_bin(order, start, end, cent, axis, lo, scale, split_bin):
     """Move primitives in SAH bins below split_bin to the front; return the split point."""
     i, j = start, end - 1
@@ -274,14 +268,14 @@ def _choose_split(order, start, end, pmin, pmax, cent, cb, method, depth, max_le
     return mid
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _f32_down(x):
     """The largest float32 ≤ x (boxes stored in float32 must still contain the prims)."""
     y = np.float32(x)
     return np.nextafter(y, np.float32(-np.inf)) if y > x else y
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _f32_up(x):
     y = np.float32(x)
     return np.nextafter(y, np.float32(np.inf)) if y < x else y
@@ -305,14 +299,15 @@ def _build(pmin, pmax, cent, method, max_leaf):
     # work items (node, start, end, depth); depth first, so the stack never holds more
     # than one pending sibling per level
     stack = np.empty((2 * MAX_DEPTH + 4, 4), np.int64)
-    stack[0] = (0, 0, n_prim, 0)
+    stack[0, 0], stack[0, 1], stack[0, 2], stack[0, 3] = 0, 0, n_prim, 0
     sp, n_nodes, max_depth = 1, 1, 0
     while sp > 0:
         sp -= 1
         node, start, end, depth = stack[sp]
         max_depth = max(max_depth, depth)
         _range_bounds(order, start, end, pmin, pmax, cent, cb)
-        bounds[node, :] = cb[:6]
+        for j in range(6):  # (not a slice assignment: see the stack's stores below)
+            bounds[node, j] = cb[j]
         n = end - start
         # the homework stops at max_leaf_size; SAH may still split a small node that
         # mixes far-apart primitives (two walls in one leaf would be tested by every ray)
@@ -326,13 +321,16 @@ def _build(pmin, pmax, cent, method, max_leaf):
         c = n_nodes
         n_nodes += 2
         child[node], count[node] = c, -1
-        stack[sp] = (c + 1, mid, end, depth + 1)
-        stack[sp + 1] = (c, start, mid, depth + 1)
+        # (element stores: storing a tuple into a row, like a slice assignment, compiles
+        # numba's shape-mismatch message formatting, seconds of a cold start)
+        stack[sp, 0], stack[sp, 1], stack[sp, 2], stack[sp, 3] = c + 1, mid, end, depth + 1
+        stack[sp + 1, 0], stack[sp + 1, 1] = c, start
+        stack[sp + 1, 2], stack[sp + 1, 3] = mid, depth + 1
         sp += 2
     return order, bounds[:n_nodes], child[:n_nodes], count[:n_nodes], max_depth
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _set_child(box, link, rec, j, bounds, b, ref, cnt):
     """Store child j of record rec: binary node b's box (rounded outwards to float32,
     structure-of-arrays) and its link (ref, cnt)."""
@@ -343,7 +341,7 @@ def _set_child(box, link, rec, j, bounds, b, ref, cnt):
     link[rec, 7, j] = cnt
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _split_keys(keys, depth, lo, hi, bounds, c):
     """A record being collapsed puts sibling binary nodes c and c + 1 in slots lo and
     hi, where their parent was (slot lo).  Both inherit the parent's front-to-back key
@@ -366,7 +364,7 @@ def _split_keys(keys, depth, lo, hi, bounds, c):
     depth[hi] = depth[lo]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _octant_orders(keys, nk, out):
     """out[octant] = the record's child slots in front-to-back order for that direction
     octant: the slot of rank p (RANK_BITS bits) at bit RANK_BITS·p; unused slots
@@ -383,7 +381,7 @@ def _octant_orders(keys, nk, out):
         out[octant] = rank
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _clear_record(box, link, rec):
     """Record rec with every child slot unused: empty boxes, zero links."""
     box[rec, :3] = np.inf
@@ -402,14 +400,14 @@ def _collapse(bounds, child, count, box, link, order):
     resident."""
     _clear_record(box, link, 0)
     if count[0] >= 0:  # the root is a leaf
-        _set_child(box, link, 0, 0, bounds, 0, child[0], count[0])
+        _set_child(box, link, 0, 0, bounds, 0, 0, count[0])
         _octant_orders(np.zeros((WIDTH, 8), np.int64), 1, order[0])
         return 1
     kids = np.empty(WIDTH, np.int64)
     keys = np.empty((WIDTH, 8), np.int64)
     depth = np.empty(WIDTH, np.int64)
     stack = np.empty(((WIDTH - 1) * MAX_DEPTH + 4, 2), np.int64)  # (binary node, record)
-    stack[0] = (0, 0)
+    stack[0, 0], stack[0, 1] = 0, 0
     sp, n_rec = 1, 1
     while sp > 0:
         sp -= 1
@@ -438,11 +436,11 @@ def _collapse(bounds, child, count, box, link, order):
         for j in range(nk):
             k = kids[j]
             if count[k] >= 0:
-                _set_child(box, link, rec, j, bounds, k, child[k], count[k])
+                _set_child(box, link, rec, j, bounds, k, k, count[k])
             else:
                 _set_child(box, link, rec, j, bounds, k, n_rec, -1)
                 _clear_record(box, link, n_rec)
-                stack[sp] = (k, n_rec)
+                stack[sp, 0], stack[sp, 1] = k, n_rec
                 sp += 1
                 n_rec += 1
     return n_rec
@@ -464,9 +462,30 @@ def _packet_count(order, child, count, n_tri):
 
 
 @njit(cache=True)
-def _pack(order, child, count, n_tri, rows, data, index, slot):
+def _link_leaves(link, n_rec, child, count):
+    """Point the records' leaf children at their packets: `_collapse` runs before
+    `_pack` (so the binary tree's float64 boxes are freed before the packets exist) and
+    links a leaf child to its binary node; `_pack` has since set that node's (first
+    packet, packet count).  Only a leaf with primitives has a positive count there:
+    unused slots keep their zero links, as does an empty scene's root leaf (0 packets
+    from packet 0, what `_pack` gives it)."""
+    for rec in range(n_rec):
+        for j in range(WIDTH):
+            if link[rec, 7, j] > 0:
+                k = link[rec, 6, j]
+                link[rec, 6, j], link[rec, 7, j] = child[k], count[k]
+
+
+@njit(cache=True)
+def _pack(order, child, count, tv, sphere_c, sphere_r, data, index, slot):
     """Store each leaf's primitives (order[child:child+count]) as packets in data/index,
-    triangles first, and make its link (first packet, packet count)."""
+    triangles first, and make its link (first packet, packet count).
+
+    The rows are computed here from the scene's arrays, the same float64 expressions as
+    renderer.intersect's `triangle_rows` (v0, v1 − v0, v2 − v0) and `sphere_rows`
+    (centre, radius), rather than copied from a (P, 9) table made first: at 1M
+    triangles that table would add 69 MiB to the build's peak memory."""
+    n_tri = tv.shape[0]
     g = 0
     for node in range(child.shape[0]):
         if count[node] < 0:
@@ -480,7 +499,17 @@ def _pack(order, child, count, n_tri, rows, data, index, slot):
                     continue
                 if lane == LANES:
                     g, lane = g + 1, 0
-                data[g - 1, :, lane] = rows[p]
+                if spheres:
+                    for a in range(3):
+                        data[g - 1, a, lane] = sphere_c[p - n_tri, a]
+                    data[g - 1, 3, lane] = sphere_r[p - n_tri]
+                    for r in range(SPHERE_WIDTH, TRI_WIDTH):  # as the table's zero fill
+                        data[g - 1, r, lane] = 0.0
+                else:
+                    for a in range(3):
+                        data[g - 1, a, lane] = tv[p, 0, a]
+                        data[g - 1, 3 + a, lane] = tv[p, 1, a] - tv[p, 0, a]
+                        data[g - 1, 6 + a, lane] = tv[p, 2, a] - tv[p, 0, a]
                 index[g - 1, lane] = p
                 slot[p] = (g - 1) * LANES + lane
                 lane += 1
@@ -502,27 +531,29 @@ def build_accel(scene: Scene, method: str = "sah", max_leaf_size: int = 4) -> Ac
         raise ValueError(f"unknown BVH method {method!r}; choose one of {sorted(METHODS)}")
     if max_leaf_size < 1:
         raise ValueError(f"max_leaf_size must be >= 1, got {max_leaf_size}")
-    tv = scene.tri_vertices
+    tv = np.ascontiguousarray(scene.tri_vertices, np.float64)
     n_tri = scene.n_triangles
-    data = np.zeros((n_tri + scene.n_spheres, TRI_WIDTH))
-    data[:n_tri] = triangle_rows(tv)
-    data[n_tri:, :SPHERE_WIDTH] = sphere_rows(scene.sphere_center, scene.sphere_radius)
     r = scene.sphere_radius[:, None]
     pmin = np.ascontiguousarray(np.concatenate([tv.min(axis=1), scene.sphere_center - r]))
     pmax = np.ascontiguousarray(np.concatenate([tv.max(axis=1), scene.sphere_center + r]))
     cent = 0.5 * (pmin + pmax)
     order, bounds, child, count, depth = _build(pmin, pmax, cent, METHODS[method],
                                                 int(max_leaf_size))
+    del pmin, pmax, cent  # (P, 3) each: free before the packets are made
+    box = _aligned((max(bounds.shape[0] // 2, 1), 8, WIDTH), np.float32)  # 32·WIDTH bytes
+    link = box.view(np.int32)
+    octant_order = np.empty((box.shape[0], 8), np.int32)
+    n_rec = _collapse(bounds, child, count, box, link, octant_order)
+    n_nodes = int(bounds.shape[0])
+    del bounds  # (N, 6) float64: free before the packets are made
     n_packets = _packet_count(order, child, count, n_tri)
     packets = _aligned((max(n_packets, 1), TRI_WIDTH, LANES), np.float64)
     packets[:] = np.nan
     index = np.full((max(n_packets, 1), LANES), -1, np.int32)
     slot = np.empty(order.shape[0], np.int32)
-    _pack(order, child, count, n_tri, data, packets, index, slot)
-    box = _aligned((max(bounds.shape[0] // 2, 1), 8, WIDTH), np.float32)  # 32·WIDTH bytes
-    link = box.view(np.int32)
-    octant_order = np.empty((box.shape[0], 8), np.int32)
-    n_rec = _collapse(bounds, child, count, box, link, octant_order)
+    _pack(order, child, count, tv, np.ascontiguousarray(scene.sphere_center, np.float64),
+          np.ascontiguousarray(scene.sphere_radius, np.float64), packets, index, slot)
+    _link_leaves(link, n_rec, child, count)
     return Accel(
         prim_data=packets[:n_packets],
         prim_index=index[:n_packets],
@@ -534,7 +565,7 @@ def build_accel(scene: Scene, method: str = "sah", max_leaf_size: int = 4) -> Ac
         node_link=link[:n_rec],
         node_order=octant_order[:n_rec],
         n_tri=n_tri,
-        n_nodes=int(bounds.shape[0]),
+        n_nodes=n_nodes,
         depth=int(depth),
     )
 
