@@ -37,6 +37,7 @@ from __future__ import annotations
 import math
 import tempfile
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -163,12 +164,13 @@ def outcome(grade, truth: str, close: dict[str, float] | None = None) -> str:
 
 
 def run(size: Size, *, trials: int, cache_dir: Path, truth: str, names: list[str] | None,
-        seed_base: int = SEED_BASE, log=print, save=None) -> dict:
+        seed_base: int = SEED_BASE, log=print,
+        keep: Callable[[dict], None] | None = None) -> dict:
     """Render, grade and count; returns the bench's JSON record: per mistake the totals
     over scenes and, per scene, its outcomes, detectability and nearest other candidate;
     per scene the mistakes that do not change its image.  Every scene's grader is set up
     first, then the trials run a round at a time over every scene and mistake, and
-    save(record), when given, keeps the record after each round: a run cut short still
+    keep(record), when given, stores the record after each round: a run cut short still
     has the same number of trials of every mistake."""
     rows: dict[str, dict] = {}
     correct = {"trials": 0, "blamed": 0, "biased": 0}
@@ -238,8 +240,8 @@ def run(size: Size, *, trials: int, cache_dir: Path, truth: str, names: list[str
                 log(f"trial {trial} {path.stem}: correct {g.verdict}; {', '.join(outs)}")
             record["trials"] = trial + 1
             record["seconds"] = time.perf_counter() - t_start
-            if save is not None:
-                save(record)
+            if keep is not None:
+                keep(record)
     return record
 
 
@@ -309,13 +311,14 @@ def main(argv: list[str]) -> int:
         if n not in CATALOGUE:
             raise UserError(f"unknown mistake {n!r} (python -m renderer --mistake help)",
                             where="--mistakes")
-    def save(record: dict) -> None:
+
+    def keep(record: dict) -> None:
         write_text(args.json, jsonio.dumps(record, indent=2) + "\n")
 
     record = run(size, trials=args.trials or size.trials, cache_dir=args.cache_dir,
-                 truth=args.truth, names=names, seed_base=args.seed_base, save=save)
+                 truth=args.truth, names=names, seed_base=args.seed_base, keep=keep)
     print(table(record))
-    save(record)
+    keep(record)
     return 0
 
 
