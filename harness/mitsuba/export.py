@@ -274,8 +274,9 @@ def build_export(scene: Scene, camera: Camera, *, max_depth: int | None = None,
     sampling of direct light; emissive meshes get no emitter and refraction the course's
     scale (renderer.semantics).  physical_too (course only, where `joint_gap` finds none):
     cs184_course also gives the physical truth from the same paths."""
-    if physical_too and (check(semantics) != COURSE or joint_gap(scene)):
-        raise ValueError(f"no joint export here: {joint_gap(scene) or 'not the course truth'}")
+    if physical_too and (why := joint_gap(scene) if check(semantics) == COURSE
+                         else "not the course truth"):
+        raise ValueError(f"no joint export here: {why}")
     if integrator not in ("path", "moment"):
         raise ValueError(f"integrator must be 'path' or 'moment', not {integrator!r}")
     course = check(semantics) == COURSE

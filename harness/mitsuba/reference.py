@@ -199,7 +199,7 @@ def _component(export: Export, seed: int, key: str, config: Config, cache_dir: P
         parts = _parts(export)
         t0 = time.perf_counter()
         moments = render_moments(folder, config.spp, seed, config.width, config.height,
-                                 progress, len(parts or (None,)))
+                                 progress, len(parts) if parts else 1)
         seconds = time.perf_counter() - t0
         for semantics, (m1, m2) in zip(parts or (config.semantics,), moments, strict=True):
             part = entry_key(export, key, semantics)
