@@ -127,19 +127,22 @@ def _half_area(lx, ly, lz, hx, hy, hz):
     return ex * ey + ey * ez + ez * ex
 
 
+# columns of the build's per-primitive rows: box lo (x, y, z), box hi, centroid
+P_LO, P_HI, P_C, P_COLS = 0, 3, 6, 9
+
+
 @njit(cache=True, inline="always")
-def _range_bounds(order, start, end, pmin, pmax, cent, out):
+def _range_bounds(prims, start, end, out):
     """out[0:6] = box of the primitives, out[6:12] = box of their centroids."""
     for j in range(3):
         out[j] = out[6 + j] = math.inf
         out[3 + j] = out[9 + j] = -math.inf
     for i in range(start, end):
-        p = order[i]
         for j in range(3):
-            out[j] = min(out[j], pmin[p, j])
-            out[3 + j] = max(out[3 + j], pmax[p, j])
-            out[6 + j] = min(out[6 + j], cent[p, j])
-            out[9 + j] = max(out[9 + j], cent[p, j])
+            out[j] = min(out[j], prims[i, P_LO + j])
+            out[3 + j] = max(out[3 + j], prims[i, P_HI + j])
+            out[6 + j] = min(out[6 + j], prims[i, P_C + j])
+            out[9 + j] = max(out[9 + j], prims[i, P_C + j])
 
 
 @njit(cache=True, inline="always")
@@ -149,56 +152,70 @@ def _bin(c, lo, scale):
 
 
 @njit(cache=True, inline="always")
-def _partition_mean(order, start, end, cent, axis, split):
+def _swap(order, prims, i, j):
+    """Exchange primitives i and j of the range being partitioned: ids and rows."""
+    order[i], order[j] = order[j], order[i]
+    for k in range(P_COLS):
+        prims[i, k], prims[j, k] = prims[j, k], prims[i, k]
+
+
+@njit(cache=True, inline="always")
+def _partition_mean(order, prims, start, end, axis, split):
     """Move primitives with centroid < split to the front; return the split point."""
     i, j = start, end - 1
     while i <= j:
-        if cent[order[i], axis] < split:
+        if prims[i, P_C + axis] < split:
             i += 1
         else:
-            order[i], order[j] = order[j], order[i]
+            _swap(order, prims, i, j)
             j -= 1
     return i
 
 
 @njit(cache=True, inline="always")
-def _partition_bin(order, start, end, cent, axis, lo, scale, split_bin):
+def _partition_bin(order, prims, start, end, axis, lo, scale, split_bin):
     """Move primitives in SAH bins below split_bin to the front; return the split point."""
     i, j = start, end - 1
     while i <= j:
-        if _bin(cent[order[i], axis], lo, scale) < split_bin:
+        if _bin(prims[i, P_C + axis], lo, scale) < split_bin:
             i += 1
         else:
-            order[i], order[j] = order[j], order[i]
+            _swap(order, prims, i, j)
             j -= 1
     return i
 
 
 @njit(cache=True)
-def _sah_split(order, start, end, pmin, pmax, cent, cb, counts, boxes, right_area,
-               right_count, acc):
+def _sah_split(prims, start, end, cb, counts, boxes, right_area, right_count, acc):
     """Binned SAH over the three axes; returns (axis, lo, scale, bin, cost) of the
     cheapest split, cost = n_L·A_L + n_R·A_R (half areas), or axis −1 when every
-    centroid coincides."""
+    centroid coincides.
+
+    One pass over the primitives bins them along all three axes (counts, boxes: a row
+    per axis), so each primitive's row is read once, not once per axis."""
     best_cost, best_axis, best_bin = math.inf, -1, 0
     best_lo, best_scale = 0.0, 0.0
+    los, scales = acc[6:9], acc[9:12]
     for axis in range(3):
-        lo, ext = cb[6 + axis], cb[9 + axis] - cb[6 + axis]
-        if not ext > 0.0:
-            continue
-        scale = SAH_BINS / ext
-        counts[:] = 0
+        los[axis], ext = cb[6 + axis], cb[9 + axis] - cb[6 + axis]
+        scales[axis] = SAH_BINS / ext if ext > 0.0 else 0.0
         for b in range(SAH_BINS):
+            counts[axis, b] = 0
             for j in range(3):
-                boxes[b, j] = math.inf
-                boxes[b, 3 + j] = -math.inf
-        for i in range(start, end):
-            p = order[i]
-            b = _bin(cent[p, axis], lo, scale)
-            counts[b] += 1
+                boxes[axis, b, j] = math.inf
+                boxes[axis, b, 3 + j] = -math.inf
+    for i in range(start, end):
+        for axis in range(3):
+            if scales[axis] == 0.0:  # every centroid in one plane: nothing to split
+                continue
+            b = _bin(prims[i, P_C + axis], los[axis], scales[axis])
+            counts[axis, b] += 1
             for j in range(3):
-                boxes[b, j] = min(boxes[b, j], pmin[p, j])
-                boxes[b, 3 + j] = max(boxes[b, 3 + j], pmax[p, j])
+                boxes[axis, b, j] = min(boxes[axis, b, j], prims[i, P_LO + j])
+                boxes[axis, b, 3 + j] = max(boxes[axis, b, 3 + j], prims[i, P_HI + j])
+    for axis in range(3):
+        if scales[axis] == 0.0:
+            continue
         # right-to-left sweep: suffix areas and counts
         for j in range(3):
             acc[j] = math.inf
@@ -206,9 +223,9 @@ def _sah_split(order, start, end, pmin, pmax, cent, cb, counts, boxes, right_are
         n = 0
         for b in range(SAH_BINS - 1, 0, -1):
             for j in range(3):
-                acc[j] = min(acc[j], boxes[b, j])
-                acc[3 + j] = max(acc[3 + j], boxes[b, 3 + j])
-            n += counts[b]
+                acc[j] = min(acc[j], boxes[axis, b, j])
+                acc[3 + j] = max(acc[3 + j], boxes[axis, b, 3 + j])
+            n += counts[axis, b]
             right_area[b] = _half_area(acc[0], acc[1], acc[2], acc[3], acc[4], acc[5])
             right_count[b] = n
         for j in range(3):
@@ -217,24 +234,24 @@ def _sah_split(order, start, end, pmin, pmax, cent, cb, counts, boxes, right_are
         n = 0
         for b in range(1, SAH_BINS):  # split between bins b−1 and b
             for j in range(3):
-                acc[j] = min(acc[j], boxes[b - 1, j])
-                acc[3 + j] = max(acc[3 + j], boxes[b - 1, 3 + j])
-            n += counts[b - 1]
+                acc[j] = min(acc[j], boxes[axis, b - 1, j])
+                acc[3 + j] = max(acc[3 + j], boxes[axis, b - 1, 3 + j])
+            n += counts[axis, b - 1]
             if n == 0 or right_count[b] == 0:
                 continue
             cost = n * _half_area(acc[0], acc[1], acc[2], acc[3], acc[4], acc[5]) \
                 + right_count[b] * right_area[b]
             if cost < best_cost:
                 best_cost, best_axis, best_bin = cost, axis, b
-                best_lo, best_scale = lo, scale
+                best_lo, best_scale = los[axis], scales[axis]
     return best_axis, best_lo, best_scale, best_bin, best_cost
 
 
 @njit(cache=True)
-def _choose_split(order, start, end, pmin, pmax, cent, cb, method, depth, max_leaf,
-                  scratch):
-    """Split point of order[start:end] (sorted in place), by the homework rule or SAH;
-    −1 for "make a leaf" (SAH only, for n ≤ max_leaf, when splitting would not pay).
+def _choose_split(order, prims, start, end, cb, method, depth, max_leaf, scratch):
+    """Split point of order[start:end] (sorted in place, with its rows of prims), by the
+    homework rule or SAH; −1 for "make a leaf" (SAH only, for n ≤ max_leaf, when
+    splitting would not pay).
 
     Falls back to halving when a side would be empty (all centroids coincide) and near
     MAX_DEPTH, where halving bounds the levels still to come by log2(n)."""
@@ -250,19 +267,18 @@ def _choose_split(order, start, end, pmin, pmax, cent, cb, method, depth, max_le
                 axis = j
         mean = 0.0
         for i in range(start, end):
-            mean += cent[order[i], axis]
-        mid = _partition_mean(order, start, end, cent, axis, mean / n)
+            mean += prims[i, P_C + axis]
+        mid = _partition_mean(order, prims, start, end, axis, mean / n)
     else:
         counts, boxes, right_area, right_count, box_acc = scratch
-        axis, lo, scale, b, cost = _sah_split(order, start, end, pmin, pmax, cent, cb,
-                                              counts, boxes, right_area, right_count,
-                                              box_acc)
+        axis, lo, scale, b, cost = _sah_split(prims, start, end, cb, counts, boxes,
+                                              right_area, right_count, box_acc)
         if n <= max_leaf:  # a leaf is allowed: split only where SAH says it pays
             area = _half_area(cb[0], cb[1], cb[2], cb[3], cb[4], cb[5])
             if axis < 0 or not (area > 0.0 and SAH_TRAVERSAL_COST + cost / area < n):
                 return -1  # (a box without area, a line or a point, is never worth it)
         if axis >= 0:
-            mid = _partition_bin(order, start, end, cent, axis, lo, scale, b)
+            mid = _partition_bin(order, prims, start, end, axis, lo, scale, b)
     if mid in (start, end):
         mid = start + n // 2
     return mid
@@ -282,20 +298,24 @@ def _f32_up(x):
 
 
 @njit(cache=True)
-def _build(pmin, pmax, cent, method, max_leaf):
-    """Binary BVH over P primitive boxes, nodes depth first with siblings side by side.
+def _build(prims, method, max_leaf):
+    """Binary BVH over P primitives, nodes depth first with siblings side by side.
 
+    prims: float64 (P, P_COLS), each primitive's box and centroid, reordered in place
+    with the primitive ids, so that every pass over a node's range reads its rows one
+    after another (through `order` they were gathered from all over the array, and
+    those reads were most of the build's time).
     Returns (order, bounds (N,6), child (N,), count (N,), depth): an interior node has
     count −1 and children child, child+1; a leaf holds order[child:child+count]."""
-    n_prim = pmin.shape[0]
+    n_prim = prims.shape[0]
     order = np.arange(n_prim).astype(np.int32)
     cap = max(2 * n_prim - 1, 1)
     bounds = np.empty((cap, 6))
     child = np.zeros(cap, np.int32)
     count = np.zeros(cap, np.int32)
     cb = np.empty(12)
-    scratch = (np.zeros(SAH_BINS, np.int64), np.empty((SAH_BINS, 6)), np.empty(SAH_BINS),
-               np.empty(SAH_BINS, np.int64), np.empty(6))
+    scratch = (np.zeros((3, SAH_BINS), np.int64), np.empty((3, SAH_BINS, 6)),
+               np.empty(SAH_BINS), np.empty(SAH_BINS, np.int64), np.empty(12))
     # work items (node, start, end, depth); depth first, so the stack never holds more
     # than one pending sibling per level
     stack = np.empty((2 * MAX_DEPTH + 4, 4), np.int64)
@@ -305,7 +325,7 @@ def _build(pmin, pmax, cent, method, max_leaf):
         sp -= 1
         node, start, end, depth = stack[sp]
         max_depth = max(max_depth, depth)
-        _range_bounds(order, start, end, pmin, pmax, cent, cb)
+        _range_bounds(prims, start, end, cb)
         for j in range(6):  # (not a slice assignment: see the stack's stores below)
             bounds[node, j] = cb[j]
         n = end - start
@@ -313,8 +333,8 @@ def _build(pmin, pmax, cent, method, max_leaf):
         # mixes far-apart primitives (two walls in one leaf would be tested by every ray)
         mid = -1
         if method == 2 and n > 1 or method == 1 and n > max_leaf:
-            mid = _choose_split(order, start, end, pmin, pmax, cent, cb, method, depth,
-                                max_leaf, scratch)
+            mid = _choose_split(order, prims, start, end, cb, method, depth, max_leaf,
+                                scratch)
         if mid < 0:
             child[node], count[node] = start, n
             continue
@@ -534,12 +554,13 @@ def build_accel(scene: Scene, method: str = "sah", max_leaf_size: int = 4) -> Ac
     tv = np.ascontiguousarray(scene.tri_vertices, np.float64)
     n_tri = scene.n_triangles
     r = scene.sphere_radius[:, None]
-    pmin = np.ascontiguousarray(np.concatenate([tv.min(axis=1), scene.sphere_center - r]))
-    pmax = np.ascontiguousarray(np.concatenate([tv.max(axis=1), scene.sphere_center + r]))
-    cent = 0.5 * (pmin + pmax)
-    order, bounds, child, count, depth = _build(pmin, pmax, cent, METHODS[method],
-                                                int(max_leaf_size))
-    del pmin, pmax, cent  # (P, 3) each: free before the packets are made
+    prims = np.empty((n_tri + scene.n_spheres, P_COLS))
+    lo, hi, c = prims[:, P_LO:P_LO + 3], prims[:, P_HI:P_HI + 3], prims[:, P_C:P_C + 3]
+    np.concatenate([tv.min(axis=1), scene.sphere_center - r], out=lo)
+    np.concatenate([tv.max(axis=1), scene.sphere_center + r], out=hi)
+    np.multiply(0.5, lo + hi, out=c)
+    order, bounds, child, count, depth = _build(prims, METHODS[method], int(max_leaf_size))
+    del prims, lo, hi, c  # (P, P_COLS): free before the packets are made
     box = _aligned((max(bounds.shape[0] // 2, 1), 8, WIDTH), np.float32)  # 32·WIDTH bytes
     link = box.view(np.int32)
     octant_order = np.empty((box.shape[0], 8), np.int32)
