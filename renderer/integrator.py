@@ -109,24 +109,9 @@ def draw(stream, dim):
 
 
 @njit(cache=True, inline="always")
-def first_hit(acc, ox, oy, oz, dx, dy, dz, tmin, tmax):
-    """The mistake `bvh_first_hit` (renderer.mistakes): the hit of the first leaf that has
-    one, nearest box first, as the shadow-ray traversal stops, not the closest."""
-    return _traverse(acc, ox, oy, oz, dx, dy, dz, tmin, tmax, True, None)
-
-
-@njit(cache=True)
-def trace(acc, has_prims, lt, area_idx, ox, oy, oz, dx, dy, dz, tmin, tmax, mistake=0):
-    """Closest hit among the BVH's primitives and the area lights.
-
-    Returns (t, prim, b1, b2, light): prim ≥ 0 for a primitive, light ≥ 0 for an area
-    light (then prim = −1); both −1 on a miss."""
-    t, prim, b1, b2 = INF, -1, 0.0, 0.0
-    if has_prims:
-        if mistake == BVH_FIRST_HIT:
-            t, prim, b1, b2 = first_hit(acc, ox, oy, oz, dx, dy, dz, tmin, tmax)
-        else:
-            t, prim, b1, b2 = closest_hit(acc, ox, oy, oz, dx, dy, dz, tmin, tmax)
+def _nearer_light(lt, area_idx, ox, oy, oz, dx, dy, dz, tmin, tmax, t, prim, b1, b2):
+    """(t, prim, b1, b2, light) of `trace` given the BVH's hit (t, prim, b1, b2): an area
+    light in front of it, or before tmax on a miss, wins."""
     light = -1
     far = t if prim >= 0 else tmax
     for k in range(area_idx.shape[0]):
@@ -135,6 +120,42 @@ def trace(acc, has_prims, lt, area_idx, ox, oy, oz, dx, dy, dz, tmin, tmax, mist
         if tl >= 0.0:
             t, far, light, prim = tl, tl, i, -1
     return t, prim, b1, b2, light
+
+
+@njit(cache=True)
+def trace(acc, has_prims, lt, area_idx, ox, oy, oz, dx, dy, dz, tmin, tmax):
+    """Closest hit among the BVH's primitives and the area lights.
+
+    Returns (t, prim, b1, b2, light): prim ≥ 0 for a primitive, light ≥ 0 for an area
+    light (then prim = −1); both −1 on a miss."""
+    t, prim, b1, b2 = INF, -1, 0.0, 0.0
+    if has_prims:
+        t, prim, b1, b2 = closest_hit(acc, ox, oy, oz, dx, dy, dz, tmin, tmax)
+    return _nearer_light(lt, area_idx, ox, oy, oz, dx, dy, dz, tmin, tmax, t, prim, b1, b2)
+
+
+@njit(cache=True)
+def trace_first_hit(acc, has_prims, lt, area_idx, ox, oy, oz, dx, dy, dz, tmin, tmax):
+    """`trace` with the mistake `bvh_first_hit` (renderer.mistakes): the BVH's hit is
+    that of the first leaf that has one, nearest box first, as the shadow-ray traversal
+    stops, not the closest.
+
+    A function of its own, so that `trace` holds one traversal, the correct one: with
+    both inlined there, every compile of `trace` compiled two (seconds of a cold
+    start)."""
+    t, prim, b1, b2 = INF, -1, 0.0, 0.0
+    if has_prims:
+        t, prim, b1, b2 = _traverse(acc, ox, oy, oz, dx, dy, dz, tmin, tmax, True, None)
+    return _nearer_light(lt, area_idx, ox, oy, oz, dx, dy, dz, tmin, tmax, t, prim, b1, b2)
+
+
+@njit(cache=True, inline="always")
+def trace_as(acc, has_prims, lt, area_idx, ox, oy, oz, dx, dy, dz, tmin, tmax, mistake):
+    """`trace`, or `trace_first_hit` when that is the mistake switched on."""
+    if mistake == BVH_FIRST_HIT:
+        return trace_first_hit(acc, has_prims, lt, area_idx, ox, oy, oz, dx, dy, dz, tmin,
+                               tmax)
+    return trace(acc, has_prims, lt, area_idx, ox, oy, oz, dx, dy, dz, tmin, tmax)
 
 
 @njit(cache=True)
@@ -302,7 +323,7 @@ def direct_hemisphere(acc, has_prims, mt, lt, mt1, lt1, alive, area_idx, ns_area
         dim += 2
         wix, wiy, wiz = uniform_hemisphere(u1, u2)
         wx, wy, wz = to_world(wix, wiy, wiz, tx, ty, tz, bx, by, bz, nx, ny, nz)
-        t, prim, b1, b2, light = trace(acc, has_prims, lt, area_idx, px, py, pz, wx, wy, wz,
+        t, prim, b1, b2, light = trace_as(acc, has_prims, lt, area_idx, px, py, pz, wx, wy, wz,
                                        0.0 if mistake == NO_SHADOW_EPS else eps, INF,
                                        mistake)
         if prim < 0 and light < 0:
@@ -366,7 +387,7 @@ def path_radiance(acc, has_prims, mt, lt, mt1, lt1, alive, staff, area_idx, max_
     throughput ends it, and the walk goes on while either is alive.  An estimator
     computed alone gets what it would get beside the other, bit for bit.
     mistake: the code of a renderer.mistakes entry switched on (0 = none)."""
-    t, prim, b1, b2, light = trace(acc, has_prims, lt, area_idx, ox, oy, oz, dx, dy, dz,
+    t, prim, b1, b2, light = trace_as(acc, has_prims, lt, area_idx, ox, oy, oz, dx, dy, dz,
                                    tmin, tmax, mistake)
     if prim < 0 and light < 0:
         return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0, 0
@@ -380,7 +401,7 @@ def path_radiance(acc, has_prims, mt, lt, mt1, lt1, alive, staff, area_idx, max_
                                     dx, dy, dz)
     shadow = bounce = 0
     t0r = t0g = t0b = t1r = t1g = t1b = 1.0  # each estimator's throughput β
-    dim = 2
+    dim = np.int64(2)  # (not the literal 2: that would compile the estimators twice)
     j = 1
     while j <= max_depth and light < 0:
         m = prim_material(acc, prim)
@@ -435,7 +456,7 @@ def path_radiance(acc, has_prims, mt, lt, mt1, lt1, alive, staff, area_idx, max_
         dx, dy, dz = to_world(wix, wiy, wiz, tx, ty, tz, bx, by, bz, nx, ny, nz)
         ox, oy, oz = px, py, pz
         bounce += 1
-        t, prim, b1, b2, light = trace(acc, has_prims, lt, area_idx, ox, oy, oz,
+        t, prim, b1, b2, light = trace_as(acc, has_prims, lt, area_idx, ox, oy, oz,
                                        dx, dy, dz, eps, INF, mistake)
         if prim < 0 and light < 0:
             break
@@ -457,7 +478,7 @@ def normal_color(acc, has_prims, lt, area_idx, ox, oy, oz, dx, dy, dz, tmin, tma
                  mistake=0):
     """The homework's Part 1 debug view: n·0.5 + 0.5 of the shading normal as stored
     (not turned towards the camera); black on a miss."""
-    t, prim, b1, b2, light = trace(acc, has_prims, lt, area_idx, ox, oy, oz, dx, dy, dz,
+    t, prim, b1, b2, light = trace_as(acc, has_prims, lt, area_idx, ox, oy, oz, dx, dy, dz,
                                    tmin, tmax, mistake)
     if light >= 0:
         return (lt[light, L_N] * 0.5 + 0.5, lt[light, L_N + 1] * 0.5 + 0.5,

@@ -98,7 +98,9 @@ def _render_pixels(acc, has_prims, mt, lt, mt1, lt1, area_idx, cam, width, npix,
         for s in range(spp):
             if _flag_set(stop):
                 break
-            alive = 0
+            # an int64 from the start: the literal 0 would have type inference compile
+            # path_radiance (and all it calls) once more for that literal's type
+            alive = np.int64(0)
             for k in range(nm):
                 if sampling[k]:
                     alive |= 1 << members[k, 0]
