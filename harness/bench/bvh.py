@@ -6,9 +6,11 @@ numba threads), and primitive tests and nodes visited per random ray.  The same 
 through Mitsuba's `ray_intersect_preliminary` and `ray_intersect` (Embree inside its CPU
 variants) on the scene's Mitsuba export, and the table ends with ours (SAH) / Mitsuba.
 
-Rays: primary rays through the pixel centres of the CS184 camera at 480×360, and random
-rays with origins uniform in the objects' bounding box and directions uniform on the
-sphere (seeded).  Each timing is the best of `--repeat` runs after a warm-up run (numba
+Rays: primary rays through the pixel centres of the CS184 camera at 480×360, the image
+traced over and over until there are about as many as random rays (172,800 rays alone
+take a few hundredths of a second, and the ratio moved by 0.1 or more between runs), and
+random rays with origins uniform in the objects' bounding box and directions uniform on
+the sphere (seeded).  Each timing is the best of `--repeat` runs after a warm-up run (numba
 compiles or loads its cache, Dr.Jit traces its kernel), so both sides are measured warm.
 Brute force runs on as many random rays as `--brute-budget` primitive tests allow, and
 is skipped (with the reason) when that is under 1,000 rays.
@@ -103,6 +105,12 @@ def primary_rays(camera: Camera) -> tuple[np.ndarray, np.ndarray]:
     return np.broadcast_to(camera.position, d.shape).copy(), np.ascontiguousarray(d)
 
 
+def image_passes(one_image: int, n_rays: int) -> int:
+    """How many times the primary-ray image is traced in one timed batch: enough passes
+    for about n_rays rays, at least one."""
+    return max(1, -(-n_rays // max(one_image, 1)))
+
+
 def best_time(fn: Callable[[], object], repeat: int) -> tuple[float, float]:
     """Best wall time and best process CPU time (all threads) of `repeat` calls after one
     warm-up call.  On a machine shared with other work the wall time grows; rays per
@@ -182,11 +190,13 @@ def bench_scene(name: str, scene: Scene, *, n_rays: int, brute_budget: float, re
                 mitsuba: bool, seed: int = 0) -> dict:
     camera = place(scene, *PRIMARY_SIZE)
     po, pd = primary_rays(camera)
-    primary = (po, pd, camera.nclip, camera.fclip)
+    passes = image_passes(len(po), n_rays)
+    primary = (np.tile(po, (passes, 1)), np.tile(pd, (passes, 1)), camera.nclip, camera.fclip)
     rays = random_rays(scene, n_rays, seed)
     n_prim = scene.n_triangles + scene.n_spheres
     res = {"scene": name, "triangles": scene.n_triangles, "spheres": scene.n_spheres,
-           "primary_rays": int(len(po)), "random_rays": n_rays, "methods": [], "skipped": {}}
+           "primary_rays": int(len(primary[0])), "primary_passes": passes,
+           "random_rays": n_rays, "methods": [], "skipped": {}}
     for method in METHODS:
         if method == "none":
             m = int(min(n_rays, brute_budget // max(n_prim, 1)))
@@ -197,7 +207,7 @@ def bench_scene(name: str, scene: Scene, *, n_rays: int, brute_budget: float, re
                     f"all {n_rays:,} rays: {n_rays * n_prim:.2g})")
                 continue
             sub = (rays[0][:m], rays[1][:m])
-            step = -(-len(po) // m)  # every step-th pixel: rows spread over the image
+            step = -(-len(po) // m)  # every step-th pixel of one pass: rows spread over it
             res["methods"].append(bench_ours(scene, method,
                                              (po[::step], pd[::step], *primary[2:]), sub, 1))
         else:
@@ -345,7 +355,8 @@ def format_report(results: dict) -> str:
              "= the figure on an unshared machine)"]
     for res in results["scenes"]:
         lines += ["", f"{printable(res['scene'])}: {res['triangles']:,} triangles, "
-                      f"{res['spheres']} spheres; {res['primary_rays']:,} primary rays (480x360), "
+                      f"{res['spheres']} spheres; {res['primary_rays']:,} primary rays (480x360 "
+                      f"traced {res['primary_passes']} times), "
                       f"{res['random_rays']:,} random rays",
                   f"  {'method':<22}{'build s':>9}{'nodes':>10}{'depth':>7}{'primary':>10}"
                   f"{'random':>10}{'rnd/cpu-s':>11}{'tests/ray':>11}{'nodes/ray':>11}"]
@@ -406,8 +417,9 @@ def main(argv: list[str]) -> int:
     p.add_argument("--no-mitsuba", action="store_true", help="time only our BVH")
     p.add_argument("--json", help="also write the figures as JSON here")
     args = p.parse_args(argv)
-    limits.require(limits.ray_bytes(args.rays) + limits.scene_bytes(args.big),
-                   f"{args.rays:,} rays and a {args.big:,}-triangle build", where="command line")
+    limits.require(2 * limits.ray_bytes(args.rays) + limits.scene_bytes(args.big),
+                   f"{args.rays:,} random and as many primary rays and a {args.big:,}-triangle "
+                   "build", where="command line")
     build_accel(displaced_icosphere(2), "sah")  # compile (or load) the build before timing
     results = {"threads": numba.get_num_threads(), "repeat": args.repeat, "scenes": []}
     for name in args.scenes or default_scenes():
