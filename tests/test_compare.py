@@ -386,6 +386,68 @@ def test_the_skew_corrected_p_value_holds_its_level_where_students_does_not(n):
     assert (skew_corrected_pvalue(t, n - 1, gamma) <= alpha).mean() <= alpha
 
 
+def _studentized_differences(n: int, m: int, trials: int, seed: int
+                             ) -> tuple[np.ndarray, ...]:
+    """Welch's t of (mean of n gamma(4) draws) − (mean of m exponential draws), both of
+    mean 1, as compare() forms it: t, Satterthwaite's dof, and the difference's skewness
+    from both samples' k3 (the formula of block_skewness) and from ours alone."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(trials // 5000):
+        a, b = rng.gamma(4.0, 0.25, (5000, n)), rng.exponential(1.0, (5000, m))
+        (ma, va, ka), (mb, vb, kb) = ((x.mean(1), x.var(1, ddof=1) / x.shape[1],
+                                       stats.kstat(x, 3, axis=1) / x.shape[1] ** 2)
+                                      for x in (a, b))
+        v = va + vb
+        out.append((ma - mb) / np.sqrt(v))
+        out.append(v * v / (va * va / (n - 1) + vb * vb / (m - 1)))
+        out.append((ka - kb) / v**1.5)
+        out.append(ka / v**1.5)
+    return tuple(np.concatenate(out[i::4]) for i in range(4))
+
+
+def test_a_skewed_reference_makes_too_bright_the_heavy_tail():
+    """Ours mildly skewed at many samples (gamma(4), 1600 per mean), the reference
+    exponential at 100: the difference's third cumulant is the reference's, negated, so a
+    reference mean that missed its large draws makes ours read too bright with a small
+    variance.  Student's p ≤ 0.01 then comes too bright about 2.9× too often, and so with
+    our skewness alone; with the difference's (block_skewness's formula), the too-bright
+    rate is within the binomial 99.9% bound of α/2."""
+    trials, alpha = 40_000, 0.01
+    t, dof, both, ours = _studentized_differences(1600, 100, trials, seed=17)
+    bound = stats.binom.ppf(0.999, trials, alpha / 2)
+    bright = t > 0
+    assert ((t_pvalue(t, dof) <= alpha) & bright).sum() > 2 * bound
+    assert ((skew_corrected_pvalue(t, dof, ours) <= alpha) & bright).sum() > 2 * bound
+    assert ((skew_corrected_pvalue(t, dof, both) <= alpha) & bright).sum() <= bound
+
+
+def test_block_skewness_subtracts_the_references_share():
+    """Against a reference with luminance moments, a block's skewness is the difference's:
+    ours exponential at 1024 samples, the reference exponential at 64, so the block sum's
+    third cumulant is P·(2/1024² − 2/64²)·Y³ and its variance P·(1/1024 + 1/64)·Y²; without
+    the reference's moments only ours counts (positive)."""
+    rng = np.random.default_rng(23)
+    ours = from_samples(rng.exponential(1.0, (32, 32, 1024))[..., None] * ALBEDO)
+    ref = from_samples(rng.exponential(1.0, (32, 32, 64))[..., None] * ALBEDO)
+    cmp = compare.compare(ours, ref, block=16, measure=False)
+    pixels = 16 * 16
+    expected = (pixels * (2 / 1024**2 - 2 / 64**2)) / (pixels * (1 / 1024 + 1 / 64)) ** 1.5
+    np.testing.assert_allclose(cmp.skewness, expected, rtol=0.25)
+    ref.extra.clear()
+    assert np.all(compare.compare(ours, ref, block=16, measure=False).skewness > 0)
+
+
+def test_a_bias_on_the_heavy_side_is_still_found():
+    """The companion: the correction widens the too-bright tail where the reference is
+    skewed, and a render 5% too bright against it is still called biased."""
+    rng = np.random.default_rng(29)
+    ref = from_samples(rng.exponential(1.0, (32, 32, 256))[..., None] * ALBEDO)
+    ours = from_samples(1.05 * rng.gamma(4.0, 0.25, (32, 32, 4096))[..., None] * ALBEDO)
+    cmp = compare.compare(ours, ref, block=16, measure=False)
+    assert np.all(cmp.skewness < 0) and cmp.verdict == "biased"
+
+
 def test_the_skew_correction_only_widens_the_heavy_tail():
     """Without skewness it is Student's p; with right skew, too dark is less surprising
     (a larger p) and too bright keeps Student's; infinite t keeps p = 0."""

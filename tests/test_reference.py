@@ -15,11 +15,12 @@ import pytest
 from scipy import stats
 from test_mitsuba_export import resized, small_box
 
+from harness.compare import LUMINANCE_WEIGHTS, luminance
 from harness.mitsuba import reference as hr
 from harness.mitsuba.export import joint_gap as export_joint_gap
 from renderer.camera import place
 from renderer.config import Config
-from renderer.result import RenderResult
+from renderer.result import LUMINANCE_MOMENTS, RenderResult
 from renderer.semantics import COURSE, SEMANTICS
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -237,11 +238,33 @@ def test_cache_entry_holds_its_metadata(box, tmp_path):
     scene, cam = box
     r = hr.reference(scene, cam, CONFIG, cache_dir=tmp_path)
     (path,) = tmp_path.glob("*.exr")
-    m1, m2, meta = hr.read_entry(path, path.stem)
+    m1, m2, ym, meta = hr.read_entry(path, path.stem)
     assert meta["spp"] == CONFIG.spp and meta["max_depth"] == CONFIG.max_depth + 1
     assert meta["config"] == json.loads(json.dumps(CONFIG.key()))
     np.testing.assert_allclose(m1 * CONFIG.spp, r.sum)
     assert hr.read_entry(path, "another-key") is None
+    np.testing.assert_allclose(ym * CONFIG.spp, r.extra[LUMINANCE_MOMENTS])
+
+
+def test_the_moments_hold_the_luminance_squared_and_cubed(box, tmp_path):
+    """Y2 and Y3 are means of the samples' luminance squared and cubed: Jensen bounds Y2
+    below by the squared mean, Cauchy–Schwarz above by (Σ w_c √m2_c)² (exact where one
+    path carries all three channels), Y3 ≥ Y2^1.5 (Lyapunov) for non-negative radiance;
+    and the plugins' luminance is the comparison's (harness.compare)."""
+    from harness.mitsuba import import_mitsuba
+
+    import_mitsuba()
+    from harness.mitsuba.plugins.common import LUMINANCE
+
+    np.testing.assert_allclose(LUMINANCE, LUMINANCE_WEIGHTS)
+    scene, cam = box
+    hr.reference(scene, cam, CONFIG, cache_dir=tmp_path)
+    (path,) = tmp_path.glob("*.exr")
+    m1, m2, ym, _ = hr.read_entry(path, path.stem)
+    y2, y3, tol = ym[..., 0].astype(np.float64), ym[..., 1].astype(np.float64), 1e-5
+    assert np.all(y2 >= luminance(m1) ** 2 * (1 - tol))
+    assert np.all(y2 <= (np.sqrt(m2) @ LUMINANCE_WEIGHTS) ** 2 * (1 + tol) + 1e-12)
+    assert np.all(y3 >= y2**1.5 * (1 - tol)) and y3.max() > 0
 
 
 def test_joint_pass_renders_both_truths_once(box, tmp_path, monkeypatch):
@@ -254,11 +277,15 @@ def test_joint_pass_renders_both_truths_once(box, tmp_path, monkeypatch):
     assert course.stats["cache"] == "miss" and len(list(tmp_path.glob("*.exr"))) == 2
     alone = hr.reference(scene, cam, course_cfg, cache_dir=tmp_path / "alone")
     np.testing.assert_allclose(course.mean, alone.mean, rtol=1e-5, atol=1e-7)
+    np.testing.assert_allclose(course.extra[LUMINANCE_MOMENTS], alone.extra[LUMINANCE_MOMENTS],
+                               rtol=1e-5, atol=1e-7)
     monkeypatch.setattr(hr, "render_moments", _no_render)
     physical = hr.reference(scene, cam, CONFIG, cache_dir=tmp_path, joint=True)
     assert physical.stats["cache"] == "hit"
     assert np.all(physical.count == CONFIG.spp) and physical.mean.max() > 0
     assert not np.allclose(physical.mean, course.mean)  # the area light: 1/d, (L/A)·cos θ
+    y2 = physical.extra[LUMINANCE_MOMENTS][..., 0] / CONFIG.spp
+    assert np.all(y2 >= luminance(physical.mean) ** 2 * (1 - 1e-5))
 
 
 @pytest.mark.parametrize("kinds, why", [((3, 0), "refraction"), ((7, 0), "emissive"),

@@ -7,7 +7,7 @@ means over its standard error, with Welch–Satterthwaite degrees of freedom.  T
 the average of independent pixel means, so its variance is the sum of the pixels' variances of
 the mean over P² (see harness.stats for why this, and not the pooled sample variance).
 
-Our estimator's skewness enters each block's p-value (`block_skewness`,
+Both renders' skewness enters each block's p-value (`block_skewness`,
 harness.stats.skew_corrected_pvalue: a right-skewed block that reads too dark is less
 surprising than Student's t says), and a rejection by a block whose mean is too skewed for
 even that correction (SKEW_MAX) is no evidence of bias; harness.pipeline.judge re-tests
@@ -135,29 +135,47 @@ def stopped_difference(a: RenderResult, b: RenderResult, channels: str = "lumina
     return (s - n_c * mean_b) / scale, terms, w * mean_b
 
 
-def block_skewness(test: RenderResult, welch: BlockTest, stopped: bool = False
-                   ) -> np.ndarray | None:
-    """Per block (Hb,Wb), the skewness of the block's summed luminance difference: the
-    third cumulant of the test render's share, over the variance of that sum (welch.var_sum,
-    the reference's share included) to the 3/2.
-
-    Per pixel of n samples, k3 = n²/((n−1)(n−2))·μ̂3 is the unbiased third cumulant of one
-    sample, from the render's LUMINANCE_MOMENTS (Σ Y², Σ Y³); a pixel mean has k3/n², and
-    the count-weighted difference of a stopped test (see `stopped_difference`) has
-    n·k3/N³ for the largest count N (approximately: the stopping rule shapes the samples
-    it keeps).  None when the test render has no moments (Mitsuba's references, renders by
-    other tools).  The reference's skew is left out: its MIS estimator is light-tailed and
-    it holds a fifth of the variance."""
-    moments = test.extra.get(LUMINANCE_MOMENTS)
-    if moments is None or test.shape != welch.shape:
+def sample_k3(result: RenderResult) -> np.ndarray | None:
+    """Per pixel (H,W), the unbiased third cumulant of one sample's luminance,
+    k3 = n²/((n−1)(n−2))·μ̂3 from the render's LUMINANCE_MOMENTS (Σ Y², Σ Y³; 0 below 3
+    samples); None when the render has none (another tool's render, or a reference that is
+    the difference of two, whose moments RenderResult.minus makes up)."""
+    moments = result.extra.get(LUMINANCE_MOMENTS)
+    if moments is None:
         return None
-    n = test.count.astype(np.float64)
+    n = result.count.astype(np.float64)
     nn = np.maximum(n, 1)
-    m1 = luminance(test.sum) / nn
+    m1 = luminance(result.sum) / nn
     m2, m3 = moments[..., 0] / nn, moments[..., 1] / nn
     mu3 = m3 - 3.0 * m1 * m2 + 2.0 * m1**3
-    k3 = np.where(n >= 3, n * n / np.maximum((n - 1) * (n - 2), 1) * mu3, 0.0)
-    share = n * k3 / max(float(n.max()), 1.0) ** 3 if stopped else k3 / nn**2
+    return np.where(n >= 3, n * n / np.maximum((n - 1) * (n - 2), 1) * mu3, 0.0)
+
+
+def block_skewness(test: RenderResult, welch: BlockTest, stopped: bool = False,
+                   ref: RenderResult | None = None) -> np.ndarray | None:
+    """Per block (Hb,Wb), the skewness of the block's summed luminance difference
+    (test − ref): its third cumulant over its variance (welch.var_sum, both renders'
+    shares) to the 3/2.
+
+    Third cumulants of independent terms add, and negation flips their sign, so the
+    difference's is the test's share minus the reference's.  A pixel mean of n samples
+    has k3/n² (`sample_k3`); in the count-weighted difference of a stopped test (see
+    `stopped_difference`) the test's pixel has n·k3/N³ for the largest count N
+    (approximately: the stopping rule shapes the samples it keeps) and the reference's
+    mean, weighted by w = n/N, w³·k3_ref/n_ref².  A right-skewed reference that has not
+    drawn its rare paths reads too dark, so its share makes the difference's *too bright*
+    tail the heavy one (negative skewness), which skew_corrected_pvalue widens.  None when
+    the test render has no moments; a reference without them (`sample_k3`) adds nothing."""
+    k3 = sample_k3(test)
+    if k3 is None or test.shape != welch.shape:
+        return None
+    n = test.count.astype(np.float64)
+    top = max(float(n.max()), 1.0)
+    share = n * k3 / top**3 if stopped else k3 / np.maximum(n, 1) ** 2
+    k3_ref = sample_k3(ref) if ref is not None and ref.shape == welch.shape else None
+    if k3_ref is not None:
+        w = n / top if stopped else 1.0
+        share = share - w**3 * k3_ref / np.maximum(ref.count, 1).astype(np.float64) ** 2
     third = block_sum(share, welch.block, welch.mask)
     var = welch.var_sum
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -407,7 +425,7 @@ def compare(test: RenderResult, ref: RenderResult, *, block: int = 8, alpha: flo
     measure=False leaves the metrics out (a benchmark that needs only verdicts)."""
     welch = welch_blocks(test, ref, block, alpha, correction, channels=channels, mask=mask,
                          stopped=stopped)
-    skew = block_skewness(test, welch, stopped) if channels == "luminance" else None
+    skew = block_skewness(test, welch, stopped, ref) if channels == "luminance" else None
     if skew is not None:
         welch = welch.skew_corrected(skew)
     return Comparison(welch, metrics(test.mean, ref.mean) if measure else {}, test.mean,

@@ -20,6 +20,10 @@ weights, the physical one.  Its two parts are cached as two entries under keys d
 the pass's; `path` costs 2.2× this pass per sample (MIS traces a second ray per vertex), and
 the gates check the physical part against `path` (tests/test_gates.py).
 
+The moments are each RGB channel's second and the luminance's second and third (the
+reference's share of a block's skewness, harness.compare.block_skewness); a difference of
+two renders keeps only the second (RenderResult.minus), so its skewness is left out.
+
 Large spp are rendered in chunks of at most CHUNK_LANES samples (bounded memory, progress);
 chunk c uses its own seed, and the moments combine as spp-weighted means, exact because
 every chunk gives every pixel the same number of samples.
@@ -45,13 +49,14 @@ from harness.plan import mitsuba_meaning, reference_scene
 from renderer import fsutil
 from renderer.camera import Camera
 from renderer.config import Config
-from renderer.result import RenderResult
+from renderer.result import LUMINANCE_MOMENTS, RenderResult
 from renderer.scene import Scene
 from renderer.semantics import COURSE, PHYSICAL
 
-CACHE_FORMAT = 1
+CACHE_FORMAT = 2  # 2: the luminance's second and third moments (Y2, Y3)
 CHUNK_LANES = 1 << 21  # samples per mi.render call: memory stays near 1 GiB
-CHANNELS = ("R", "G", "B", "m2.R", "m2.G", "m2.B")
+CHANNELS = ("R", "G", "B", "m2.R", "m2.G", "m2.B", "Y2", "Y3")
+PER_PART = len(CHANNELS)  # a film's channels per truth: mean, then the AOVs of its moments
 PARTS = (COURSE, PHYSICAL)  # a joint pass's parts, in the order of its film's channels
 
 Progress = Callable[[int, int], None]  # (samples per pixel done, total)
@@ -129,12 +134,14 @@ def _checksum(arrays: dict[str, np.ndarray], meta: str) -> str:
     return h.hexdigest()
 
 
-def write_entry(path: Path, m1: np.ndarray, m2: np.ndarray, meta: dict) -> None:
-    """EXR with channels R,G,B (mean) and m2.R/G/B (mean of squares); the header holds
-    the metadata and a sha256 of pixels + metadata."""
+def write_entry(path: Path, m1: np.ndarray, m2: np.ndarray, ym: np.ndarray, meta: dict
+                ) -> None:
+    """EXR with channels R,G,B (mean), m2.R/G/B (mean of squares) and Y2, Y3 (means of
+    the luminance squared and cubed, ym (H,W,2)); the header holds the metadata and a
+    sha256 of pixels + metadata."""
+    planes = [*np.moveaxis(m1, -1, 0), *np.moveaxis(m2, -1, 0), *np.moveaxis(ym, -1, 0)]
     arrays = {name: np.ascontiguousarray(a, dtype=np.float32)
-              for name, a in zip(CHANNELS, [*np.moveaxis(m1, -1, 0), *np.moveaxis(m2, -1, 0)],
-                                 strict=True)}
+              for name, a in zip(CHANNELS, planes, strict=True)}
     meta_text = json.dumps(meta, sort_keys=True)
     header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage,
               "cs184_meta": meta_text, "cs184_checksum": _checksum(arrays, meta_text)}
@@ -142,9 +149,10 @@ def write_entry(path: Path, m1: np.ndarray, m2: np.ndarray, meta: dict) -> None:
         f.write(str(tmp))
 
 
-def read_entry(path: Path, key: str) -> tuple[np.ndarray, np.ndarray, dict] | None:
-    """(m1, m2, meta) of a cache entry, or None when it is missing, unreadable, for
-    another key, or fails its checksum."""
+def read_entry(path: Path, key: str
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict] | None:
+    """(m1, m2, ym, meta) of a cache entry (see `write_entry`), or None when it is
+    missing, unreadable, for another key, or fails its checksum."""
     if not path.is_file():
         return None
     try:
@@ -158,29 +166,29 @@ def read_entry(path: Path, key: str) -> tuple[np.ndarray, np.ndarray, dict] | No
         return None
     if not ok or meta.get("key") != key:
         return None
-    m1 = np.stack([arrays[c] for c in CHANNELS[:3]], axis=-1)
-    m2 = np.stack([arrays[c] for c in CHANNELS[3:]], axis=-1)
-    return m1, m2, meta
+    m1, m2, ym = (np.stack([arrays[c] for c in group], axis=-1)
+                  for group in (CHANNELS[:3], CHANNELS[3:6], CHANNELS[6:]))
+    return m1, m2, ym, meta
 
 
 def render_moments(folder: Path, spp: int, seed: int, width: int, height: int,
                    progress: Progress | None = None, parts: int = 1
-                   ) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Render an exported scene with moments in chunks; returns float64 (m1, m2) per part
-    (a joint pass has two: its film's channels are R, G, B, m2 of each part in turn)."""
+                   ) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Render an exported scene with moments in chunks; returns float64 (m1, m2, ym) per
+    part (a joint pass has two: its film's channels are CHANNELS of each part in turn)."""
     mi = import_mitsuba()
     mi_scene = load_export(folder)
-    s = np.zeros((height, width, parts, 2, 3))
+    s = np.zeros((height, width, parts, PER_PART))
     done = 0
     for c, n in enumerate(chunk_plan(spp, width, height)):
         image = np.asarray(mi.render(mi_scene, spp=n, seed=_seed32("chunk", seed, c)),
                            dtype=np.float64)
-        s += n * image[..., :6 * parts].reshape(height, width, parts, 2, 3)
+        s += n * image[..., :PER_PART * parts].reshape(height, width, parts, PER_PART)
         done += n
         if progress:
             progress(done, spp)
     s /= spp
-    return [(s[:, :, i, 0], s[:, :, i, 1]) for i in range(parts)]
+    return [(s[:, :, i, :3], s[:, :, i, 3:6], s[:, :, i, 6:]) for i in range(parts)]
 
 
 def _component(export: Export, seed: int, key: str, config: Config, cache_dir: Path,
@@ -201,21 +209,24 @@ def _component(export: Export, seed: int, key: str, config: Config, cache_dir: P
         moments = render_moments(folder, config.spp, seed, config.width, config.height,
                                  progress, len(parts) if parts else 1)
         seconds = time.perf_counter() - t0
-        for semantics, (m1, m2) in zip(parts or (config.semantics,), moments, strict=True):
+        for semantics, (m1, m2, ym) in zip(parts or (config.semantics,), moments,
+                                           strict=True):
             part = entry_key(export, key, semantics)
             meta = {"key": part, "spp": config.spp, "seed": seed, "seconds": seconds,
                     "variant": mitsuba_variant(), "mitsuba": mitsuba_version(),
                     "scene_folder": folder.name, "config": config.key(),
                     "max_depth": export.meta["integrator"]["max_depth"],
                     "semantics": semantics, "joint": parts is not None}
-            write_entry(cache_dir / f"{part}.exr", m1, m2, meta)
+            write_entry(cache_dir / f"{part}.exr", m1, m2, ym, meta)
         entry = read_entry(path, own)  # what later hits will see: float32, checksummed
         if entry is None:
             raise OSError(f"{path}: cache entry unreadable right after writing it")
-    m1, m2, meta = entry
+    m1, m2, ym, meta = entry
     stats = {"seconds": float(meta["seconds"]), "cache_file": str(path),
              "variant": meta["variant"], "spp": int(meta["spp"])}
-    return RenderResult.from_moments(m1, m2, int(meta["spp"]), stats), hit
+    result = RenderResult.from_moments(m1, m2, int(meta["spp"]), stats)
+    result.extra[LUMINANCE_MOMENTS] = np.asarray(ym, np.float64) * int(meta["spp"])
+    return result, hit
 
 
 def render_component(export: Export, seed: int, key: str, config: Config,

@@ -11,6 +11,20 @@ import drjit as dr
 import mitsuba as mi
 
 JIT = dr.is_jit_v(mi.Float)
+# Rec. 709 luminance, harness.compare.LUMINANCE_WEIGHTS (not imported: that module loads
+# the image metrics' libraries into every Mitsuba worker); tests/test_reference.py checks
+# that the two agree.
+LUMINANCE = (0.2126, 0.7152, 0.0722)
+MOMENT_AOVS = ["m2.R", "m2.G", "m2.B", "Y2", "Y3"]  # what `moments` returns, in order
+
+
+def moments(value) -> list:
+    """The per-sample moments every moment integrator writes as AOVs (the film averages
+    them per pixel): each RGB channel squared, for the variance of each channel, and the
+    luminance squared and cubed, for the skewness of the pixel's luminance
+    (harness.compare.block_skewness); RGB second moments alone give no third cumulant."""
+    y = LUMINANCE[0] * value[0] + LUMINANCE[1] * value[1] + LUMINANCE[2] * value[2]
+    return [value[0] * value[0], value[1] * value[1], value[2] * value[2], y * y, y * y * y]
 
 
 def rgb(props, name: str, default=(0.0, 0.0, 0.0)):

@@ -21,9 +21,10 @@ vertex, its weight scaled by the emitter count (Mitsuba's `sample_emitter_direct
 has the expectation of the course's sum over lights; Russian roulette after five vertices
 is divided out; neither changes the expectation, only the noise.
 
-The per-pixel second moments of each RGB channel are written as AOVs m2.R/G/B, as
-cs184_moment does for `path`, so the course reference carries its variance too.  With
-`physical`, the same paths also give the physical truth (AOVs P and p2): the grader needs
+The per-pixel second moments of each RGB channel and the luminance's second and third
+moments are written as AOVs m2.R/G/B, Y2, Y3, as cs184_moment does for `path`, so the course
+reference carries its variance and skewness too.  With `physical`, the same paths also give
+the physical truth (AOVs P, p2 and PY2, PY3): the grader needs
 both truths' expected images, and this costs one pass instead of this plus `path`, whose
 MIS traces a second ray per vertex (harness.mitsuba.reference, "joint").
 
@@ -34,6 +35,8 @@ from __future__ import annotations
 
 import drjit as dr
 import mitsuba as mi
+
+from harness.mitsuba.plugins.common import MOMENT_AOVS, moments
 
 RR_DEPTH = 5  # vertices before roulette starts (Mitsuba's default rr_depth)
 
@@ -112,9 +115,9 @@ class CS184Course(mi.SamplingIntegrator):
             beta = dr.select(rr, beta / q, beta)
             active &= ~rr | survive
 
-        aovs = [L[0] * L[0], L[1] * L[1], L[2] * L[2]]
+        aovs = moments(L)
         if self.physical:
-            aovs += [P[0], P[1], P[2], P[0] * P[0], P[1] * P[1], P[2] * P[2]]
+            aovs += [P[0], P[1], P[2], *moments(P)]
         return L, mi.Bool(True), aovs
 
     def direct(self, scene, sampler, ctx, si, bsdf, active):
@@ -143,11 +146,12 @@ class CS184Course(mi.SamplingIntegrator):
         return dr.select(lit, physics * course, 0.0), physics
 
     def aov_names(self):
-        """m2: the course estimate's second moments; with `physical`, P: the physical
-        estimate, p2: its second moments (the film's AOV is a per-pixel mean)."""
-        names = ["m2.R", "m2.G", "m2.B"]
+        """m2, Y2, Y3: the course estimate's moments (`common.moments`); with `physical`,
+        P: the physical estimate, p2, PY2, PY3: its moments (the film's AOV is a per-pixel
+        mean)."""
+        names = list(MOMENT_AOVS)
         if self.physical:
-            names += ["P.R", "P.G", "P.B", "p2.R", "p2.G", "p2.B"]
+            names += ["P.R", "P.G", "P.B", "p2.R", "p2.G", "p2.B", "PY2", "PY3"]
         return names
 
     def to_string(self):

@@ -1,4 +1,5 @@
-"""Mitsuba's `path` with per-pixel second moments per RGB channel.
+"""Mitsuba's `path` with per-pixel second moments per RGB channel and third moments of
+luminance.
 
 Imported only by `harness.mitsuba.plugins.register`, after the variant is set: the class
 subclasses the variant's own.
@@ -8,9 +9,12 @@ from __future__ import annotations
 
 import mitsuba as mi
 
+from harness.mitsuba.plugins.common import MOMENT_AOVS, moments
+
 
 class CS184Moment(mi.SamplingIntegrator):
-    """`path` plus per-pixel second moments *per RGB channel* as AOVs m2.R/G/B.
+    """`path` plus per-pixel second moments *per RGB channel* as AOVs m2.R/G/B, and the
+    luminance's second and third moments as Y2, Y3 (`common.moments`).
 
     Mitsuba's own `moment` integrator squares the sample's XYZ values
     (src/integrators/moment.cpp: srgb_to_xyz, then dr::square), from which the
@@ -28,11 +32,10 @@ class CS184Moment(mi.SamplingIntegrator):
 
     def sample(self, scene, sampler, ray, medium=None, active=True):
         value, valid, _ = self.nested.sample(scene, sampler, ray, medium, active)
-        return value, valid, [value[0] * value[0], value[1] * value[1],
-                              value[2] * value[2]]
+        return value, valid, moments(value)
 
     def aov_names(self):
-        return ["m2.R", "m2.G", "m2.B"]
+        return list(MOMENT_AOVS)
 
     def to_string(self):
         return f"CS184Moment[{self.nested}]"
