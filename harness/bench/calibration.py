@@ -8,9 +8,10 @@ uses them), and prints and writes (`calibration.json`) for each planned config:
   judged by the gates' staged procedure (harness.pipeline.judge) against fixed high-spp
   Mitsuba references, one per stage (`stage_reference`): the rate of `biased` at α = 0.01,
   1e-3 and 1e-4 with its one-sided 95% Clopper–Pearson upper bound, split by sign (too
-  dark / too bright), the `cannot tell` rate, and the first stage's block p-values (their
-  histogram and the lower tail of their QQ plot, with its 95% band), so the report can
-  show whether the test is valid below the levels a few hundred trials resolve.
+  dark / too bright, in the deciding stage's most significant block), the `cannot tell`
+  rate, and the first stage's block p-values (their histogram and the lower tail of their
+  QQ plot, with its 95% band), so the report can show whether the test is valid below the
+  levels a few hundred trials resolve.
 - **Gate power.**  The first `power_trials` of the same renders with a transport-only bias:
   every pixel that does not see an emitter scaled by 1 − b (emission itself is never
   scaled: no real bug scales the light) for b in BIASES, judged the same way: the rate of
@@ -75,8 +76,9 @@ from renderer.imageio import encode_cs184
 from renderer.result import RenderResult
 from scenes.make_scenes import bundled_scenes, course_scenes_dir
 
-FORMAT = 3  # 2: verdicts may be "pending" (the last stage left to power_rate), "reached";
-#            3: a reference per stage, skew-corrected p-values, skewed stages confirmed
+FORMAT = 4  # 2: verdicts may be "pending" (the last stage left to power_rate), "reached";
+#            3: a reference per stage, skew-corrected p-values, skewed stages confirmed;
+#            4: the references' own skewness in the correction (their third moments)
 TRIAL_SEED = 7_000_000     # trial i renders under seed TRIAL_SEED + i
 GRADER_SEED = 0x7A11_0000  # grader calibration c uses replicate seeds from GRADER_SEED + 64·c
 ALPHAS = (1e-2, 1e-3, 1e-4)
@@ -215,12 +217,25 @@ def gate_trials(run: SceneRun, config: Config, preset: Preset, size: Size, *,
                                    for a in ALPHAS} for b, c in chains.items()}}
         wt = chains[0.0][0].welch
         trial["block_p"] = [float(p) for p in wt.p[wt.tested]]
-        worst = np.unravel_index(np.argmin(np.where(wt.tested, wt.p, 2.0)), wt.p.shape)
-        trial["sign"] = "dark" if wt.estimate[worst] < 0 else "bright"
+        trial.update(deciding_block(chains[0.0][-1]))
         trial["stages"] = max(len(c) for c in chains.values())
         done.append(trial)
         write_text(path, jsonio.dumps(done, indent=None))
     return done
+
+
+def deciding_block(stage: Comparison) -> dict:
+    """The most significant block of the stage that decides a correct render's verdict
+    (its last): "sign" (too dark or too bright, how a false alarm is split), and where it
+    is, its t and its skewness, so that false alarms that share a block (the mark of a
+    fixed reference's own error, not of our noise) can be seen."""
+    wt = stage.welch
+    worst = np.unravel_index(np.argmin(np.where(wt.tested, wt.p, 2.0)), wt.p.shape)
+    t = float(wt.estimate[worst] / wt.se[worst]) if wt.se[worst] > 0 else 0.0
+    skew = float(stage.skewness[worst[:2]]) if stage.skewness is not None else None
+    return {"sign": "dark" if wt.estimate[worst] < 0 else "bright",
+            "worst_block": [int(i) for i in worst[:2]], "worst_t": t, "worst_skewness": skew,
+            "worst_p_adj": float(wt.p_adj[worst])}
 
 
 def _reached(trials: list[dict], b: float, alpha: float) -> int:
