@@ -61,6 +61,7 @@ def test_the_benchmark_measures_rates_bounds_and_power(result):
     for a in ("0.01", "0.001", "0.0001"):
         fa = c["false_alarms"][a]
         assert fa["biased"] == fa["too_dark"] + fa["too_bright"]
+        assert len(fa["where"]) == fa["biased"]
         assert fa["upper_95"] == pytest.approx(cal.upper_bound(fa["biased"], TINY.trials))
     assert sum(c["block_p_histogram"]) > 0
     assert c["power"]["0.01"]["trials"] == TINY.power_trials
@@ -78,7 +79,11 @@ def test_the_trials_resume_from_their_cache(result):
                         view=PRESET.view)
     planned = {p.name: p for p in run.plan(PRESET).configs}["direct_light"]
     path = cal._trial_cache(run, planned.config, PRESET, TINY.power_last, cal.TRIAL_SEED)
-    assert len(json.loads(path.read_text())) == TINY.trials
+    trials = json.loads(path.read_text())
+    assert len(trials) == TINY.trials
+    for t in trials:   # the deciding stage's most significant block, for the sign split
+        assert t["sign"] in ("dark", "bright") and len(t["worst_block"]) == 2
+        assert (t["worst_t"] < 0) == (t["sign"] == "dark")
 
 
 def test_the_procedure_confirms_skewed_stages_and_the_last_one_decides(monkeypatch):

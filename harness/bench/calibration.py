@@ -273,7 +273,10 @@ def summarize_gate(trials: list[dict]) -> dict:
         out["false_alarms"][f"{a:g}"] = {
             "biased": k, "rate": k / n if n else 0.0, "upper_95": upper_bound(k, n),
             "too_dark": dark, "too_bright": k - dark,
-            "cannot_tell": verdicts.count("cannot tell")}
+            "cannot_tell": verdicts.count("cannot tell"),
+            "where": [{key: t[key] for key in ("seed", "worst_block", "worst_t",
+                                               "worst_skewness")}
+                      for v, t in zip(verdicts, trials, strict=True) if v == "biased"]}
     p = np.sort(np.concatenate([t["block_p"] for t in trials])) if n else np.zeros(0)
     out["block_p_histogram"] = np.histogram(p, bins=10, range=(0, 1))[0].tolist()
     out["qq"] = qq_tail(p)
