@@ -9,9 +9,10 @@ it apart from the correct render.
 
 Each mistake is registered by a function whose docstring says which homework function it
 belongs to and what it does to the image, and which returns whether it changes the expected
-image of `config` on `scene` at all (the grader fits only those).  A mistake that is a
-correct render of another config (max depth off by one) says which (`equivalent`), so the
-grader can take that config's Mitsuba reference instead of rendering the mistake.
+image of `config` on `scene`, seen through a camera, at all (the grader fits only those).
+A mistake that is a correct render of another config (max depth off by one) says which
+(`equivalent`), so the grader can take that config's Mitsuba reference instead of
+rendering the mistake.
 
 The kernels (renderer.integrator, renderer.render) test the integer `code` of the one
 mistake switched on, 0 when none: a compare of a register per site, with no extra memory
@@ -30,7 +31,7 @@ from typing import Protocol
 
 import numpy as np
 
-from renderer.camera import place
+from renderer.camera import Camera, place
 from renderer.scene import LIGHT_AREA, Scene
 from renderer.semantics import COURSE
 
@@ -78,8 +79,17 @@ class Mistake:
     code: int
     function: str
     doc: str
-    applies: Callable[[Scene, Config], bool]
+    changes: Callable[[Scene, Config, Camera], bool]
     equivalent: Callable[[Config], Config] | None = None
+
+    def applies(self, scene: Scene, config: Config, camera: Camera | None = None) -> bool:
+        """Whether the mistake changes the expected image of `config` on `scene` seen
+        through `camera`: the one the render actually uses, which is the binary's for that
+        -r (renderer.camera.place, the default) for a submission, but a preset's view
+        (harness.plan.Preset.view: the 480×360 field of view at fewer pixels) in the
+        report and the gates, and the two differ in what is in view."""
+        return self.changes(scene, config,
+                            camera or place(scene, config.width, config.height))
 
     @property
     def summary(self) -> str:
@@ -91,11 +101,12 @@ CATALOGUE: dict[str, Mistake] = {}
 
 
 def _register(code: int, function: str, equivalent: Callable[[Config], Config] | None = None):
-    def register(applies: Callable[[Scene, Config], bool]) -> Callable[[Scene, Config], bool]:
-        CATALOGUE[applies.__name__] = Mistake(applies.__name__, code, function,
-                                              inspect.cleandoc(applies.__doc__), applies,
+    def register(changes: Callable[[Scene, Config, Camera], bool]
+                 ) -> Callable[[Scene, Config, Camera], bool]:
+        CATALOGUE[changes.__name__] = Mistake(changes.__name__, code, function,
+                                              inspect.cleandoc(changes.__doc__), changes,
                                               equivalent)
-        return applies
+        return changes
     return register
 
 
@@ -108,17 +119,19 @@ def _area_like(scene: Scene) -> bool:
     return scene.has_light(LIGHT_AREA)
 
 
-def _emitters_in_view(scene: Scene, config: Config) -> bool:
+def _emitters_in_view(scene: Scene, config: Config, camera: Camera) -> bool:
     """Whether a camera ray of `config` can hit something that emits: an area light's
     parallelogram, or (physical semantics only: the course's code gives emissive meshes no
-    emission) an emissive triangle, projected into the view of renderer.camera.place.
+    emission) an emissive triangle, projected into the view of `camera` (the render's own,
+    Mistake.applies).
 
     Conservative: occlusion is ignored, an emitter is in view when the bounding box of its
     projected corners overlaps the image (a convex polygon in front of the camera projects
     inside that box), and one with a corner on or behind the camera plane counts as in
     view.  The binary's -r narrows the view about its centre, so a small view can leave
     the ceiling light out (the quick mistakes bench's -r 120 90 of the Cornell scenes),
-    and then a mistake in what the camera ray sees of an emitter changes no pixel."""
+    and then a mistake in what the camera ray sees of an emitter changes no pixel; the
+    presets' view (480×360's field of view at 96×72) keeps it in."""
     polygons = []
     lights = scene.lights
     for i in np.flatnonzero(lights.kind == LIGHT_AREA):
@@ -130,10 +143,9 @@ def _emitters_in_view(scene: Scene, config: Config) -> bool:
         polygons.extend(scene.tri_vertices[emissive])
     if not polygons:
         return False
-    cam = place(scene, config.width, config.height)
-    th, tv = cam.tan_half()
+    th, tv = camera.tan_half()
     for corners in polygons:
-        local = (corners - cam.position) @ cam.c2w  # camera space: x right, y up, −z ahead
+        local = (corners - camera.position) @ camera.c2w  # camera space: x right, y up, −z ahead
         depth = -local[:, 2]
         if (depth <= 0).any():
             return True
@@ -144,7 +156,7 @@ def _emitters_in_view(scene: Scene, config: Config) -> bool:
 
 
 @_register(NO_COS, "estimate_direct_lighting_importance / _hemisphere")
-def no_cos(scene: Scene, config: Config) -> bool:
+def no_cos(scene: Scene, config: Config, camera: Camera) -> bool:
     """The cos θ of the incoming direction is missing from the direct-lighting sum.
 
     Each light sample adds f·L/pdf instead of f·L·cos θ/pdf, so direct light is too bright
@@ -154,7 +166,7 @@ def no_cos(scene: Scene, config: Config) -> bool:
 
 
 @_register(NO_PDF, "estimate_direct_lighting_importance / _hemisphere")
-def no_pdf(scene: Scene, config: Config) -> bool:
+def no_pdf(scene: Scene, config: Config, camera: Camera) -> bool:
     """The light sample is not divided by its pdf.
 
     With light sampling an area light's sample adds f·L·cos θ without the
@@ -166,7 +178,7 @@ def no_pdf(scene: Scene, config: Config) -> bool:
 
 
 @_register(HEMISPHERE_PDF_PI, "estimate_direct_lighting_hemisphere")
-def hemisphere_pdf_pi(scene: Scene, config: Config) -> bool:
+def hemisphere_pdf_pi(scene: Scene, config: Config, camera: Camera) -> bool:
     """The uniform hemisphere's pdf taken as 1/π (the cosine-weighted one's normaliser)
     instead of 1/(2π).
 
@@ -176,7 +188,7 @@ def hemisphere_pdf_pi(scene: Scene, config: Config) -> bool:
 
 
 @_register(NO_NS_AREA, "estimate_direct_lighting_importance / _hemisphere")
-def no_ns_area(scene: Scene, config: Config) -> bool:
+def no_ns_area(scene: Scene, config: Config, camera: Camera) -> bool:
     """The area light's samples are summed but not divided by ns_area_light (-l).
 
     Direct light from area lights is -l times too bright (with -H the sum is divided by the
@@ -185,7 +197,7 @@ def no_ns_area(scene: Scene, config: Config) -> bool:
 
 
 @_register(DIVIDE_BY_LIGHTS, "estimate_direct_lighting_importance")
-def divide_by_lights(scene: Scene, config: Config) -> bool:
+def divide_by_lights(scene: Scene, config: Config, camera: Camera) -> bool:
     """The direct-light sum over the lights is divided by the number of lights
     (`return L_out / num_samples` after the loop over lights).
 
@@ -196,7 +208,7 @@ def divide_by_lights(scene: Scene, config: Config) -> bool:
 
 
 @_register(DOUBLE_EMISSION, "at_least_one_bounce_radiance")
-def double_emission(scene: Scene, config: Config) -> bool:
+def double_emission(scene: Scene, config: Config, camera: Camera) -> bool:
     """The emission of every bounce ray's hit is added on top of light sampling.
 
     The light a bounce ray reaches directly was already counted by the direct estimate at
@@ -208,7 +220,7 @@ def double_emission(scene: Scene, config: Config) -> bool:
 
 
 @_register(RR_NOT_DIVIDED, "at_least_one_bounce_radiance")
-def rr_not_divided(scene: Scene, config: Config) -> bool:
+def rr_not_divided(scene: Scene, config: Config, camera: Camera) -> bool:
     """Russian roulette terminates paths but the survivors are not divided by the
     continuation probability.
 
@@ -222,7 +234,7 @@ def rr_not_divided(scene: Scene, config: Config) -> bool:
 
 @_register(DEPTH_MINUS_ONE, "est_radiance_global_illumination / at_least_one_bounce_radiance",
            equivalent=lambda c: c.with_(max_depth=c.max_depth - 1))
-def depth_minus_one(scene: Scene, config: Config) -> bool:
+def depth_minus_one(scene: Scene, config: Config, camera: Camera) -> bool:
     """Max ray depth off by one, one bounce too few (`depth > 1` where `depth > 0` is
     meant).
 
@@ -233,7 +245,7 @@ def depth_minus_one(scene: Scene, config: Config) -> bool:
 
 @_register(DEPTH_PLUS_ONE, "est_radiance_global_illumination / at_least_one_bounce_radiance",
            equivalent=lambda c: c.with_(max_depth=c.max_depth + 1))
-def depth_plus_one(scene: Scene, config: Config) -> bool:
+def depth_plus_one(scene: Scene, config: Config, camera: Camera) -> bool:
     """Max ray depth off by one, one bounce too many.
 
     The image is that of -m m+1: one more bounce of indirect light, brighter in corners and
@@ -242,17 +254,17 @@ def depth_plus_one(scene: Scene, config: Config) -> bool:
 
 
 @_register(NO_ZERO_BOUNCE, "est_radiance_global_illumination")
-def no_zero_bounce(scene: Scene, config: Config) -> bool:
+def no_zero_bounce(scene: Scene, config: Config, camera: Camera) -> bool:
     """The zero-bounce radiance (emission seen by the camera ray) is not added.
 
     The light itself, and any emissive surface, appears black; everything it lights is
     right.  Only where the camera sees an emitter (`_emitters_in_view`): elsewhere the
     image is bit for bit the correct one."""
-    return (config.accumulate or config.max_depth == 0) and _emitters_in_view(scene, config)
+    return (config.accumulate or config.max_depth == 0) and _emitters_in_view(scene, config, camera)
 
 
 @_register(NO_JITTER, "raytrace_pixel")
-def no_jitter(scene: Scene, config: Config) -> bool:
+def no_jitter(scene: Scene, config: Config, camera: Camera) -> bool:
     """No anti-aliasing jitter: every camera ray goes through the pixel centre.
 
     The image point-samples the scene: edges (object silhouettes, the light's rim, shadow
@@ -262,7 +274,7 @@ def no_jitter(scene: Scene, config: Config) -> bool:
 
 
 @_register(FLIPPED, "raytrace_pixel / Camera::generate_ray")
-def flipped(scene: Scene, config: Config) -> bool:
+def flipped(scene: Scene, config: Config, camera: Camera) -> bool:
     """The image flipped vertically (y taken from the top instead of the bottom).
 
     The scene renders upside down: the ceiling light at the bottom of the image."""
@@ -270,7 +282,7 @@ def flipped(scene: Scene, config: Config) -> bool:
 
 
 @_register(BVH_FIRST_HIT, "BVHAccel::intersect")
-def bvh_first_hit(scene: Scene, config: Config) -> bool:
+def bvh_first_hit(scene: Scene, config: Config, camera: Camera) -> bool:
     """The BVH returns the first hit it finds, not the closest (the closest-hit test ignores
     the max_t updates of the hits before it).
 
@@ -280,7 +292,7 @@ def bvh_first_hit(scene: Scene, config: Config) -> bool:
 
 
 @_register(NO_SHADOW_EPS, "estimate_direct_lighting_importance / _hemisphere")
-def no_shadow_eps(scene: Scene, config: Config) -> bool:
+def no_shadow_eps(scene: Scene, config: Config, camera: Camera) -> bool:
     """Shadow rays start at the surface (min_t = 0) instead of ε above it.
 
     Many of them hit the surface they leave (its rounding error puts the origin on either

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from harness.pipeline import SceneRun
 from renderer.collada import load
 from renderer.config import Config
 from renderer.errors import UserError
@@ -110,6 +111,20 @@ def test_no_zero_bounce_applies_only_where_the_camera_sees_an_emitter(box):
     np.testing.assert_array_equal(bad, ok)
     assert not CATALOGUE["no_zero_bounce"].applies(box, small)
     assert CATALOGUE["no_zero_bounce"].applies(box, Config.parse("-s 2 -m 0 -r 8 400"))
+
+
+def test_no_zero_bounce_is_judged_through_the_camera_in_use(box):
+    """The report and the gates render through a preset's view (Preset.view: 480×360's
+    field of view at fewer pixels), which keeps the ceiling light that the binary's 24×18
+    view leaves out: through that camera the mistake blacks out pixels, and applies says
+    so, where the binary's camera would have dropped it."""
+    small = Config.parse(f"-s 2 -m 2 {SIZE}")
+    view = SceneRun("box", Path("box"), box, view=(480, 360)).camera(small)
+    ok = render(box, small, camera=view).mean
+    bad = render(box, small.with_(mistake="no_zero_bounce"), camera=view).mean
+    assert (np.abs(bad - ok).max(axis=-1) > 0).any()
+    assert CATALOGUE["no_zero_bounce"].applies(box, small, view)
+    assert not CATALOGUE["no_zero_bounce"].applies(box, small)
 
 
 def test_no_jitter_point_samples_the_pixel_centre(box):

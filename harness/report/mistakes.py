@@ -56,13 +56,13 @@ def mistakes_item(ctx: Context, work_run: SceneRun, slug: str, plan: Plan) -> It
         return None
     base = max(shown, key=lambda p: (p.config.max_depth <= SHOWN_DEPTH, p.config.max_depth,
                                      p.config.light_samples)).config
-    names = [n for n, m in CATALOGUE.items() if m.applies(work_run.scene, base)]
+    camera = work_run.camera(base)  # the preset's view, which may see more than the binary's
+    names = [n for n, m in CATALOGUE.items() if m.applies(work_run.scene, base, camera)]
     bench_path = default_json(ctx.ref_cache.parent)
     bench = bench_path.read_bytes() if bench_path.is_file() else b""
 
     def run() -> dict:
         folder = ctx.folder / "img" / slug
-        camera = work_run.camera(base)
         ok = ctx.ours.render(work_run.scene, base, accel=work_run.accel, camera=camera)
         correct = ctx.output(folder / "mistake-none.png")
         write_png(correct, ok.mean, watermark=False)
