@@ -170,6 +170,61 @@ def test_tiny_bench_names_mistakes_and_blames_no_correct_render(tmp_path):
         assert row["right"] == row["trials"] == 1, (name, row)
 
 
+def test_an_all_white_candidate_does_not_take_the_blame_for_a_false_alarm(tmp_path):
+    """The tiny bench's correct render of seed 0x3E00002D falsely alarms (p = 0.0016), and
+    was blamed on no_pdf: at -r 32 24 no_pdf clips every pixel, its null model has almost
+    no variance, and against it the submission's noise ratio came out 360 times the one
+    against the truth, at which no test rejects.  A candidate now fits only near the
+    truth's noise (harness.grade.mistakes.NOISE_SLACK): no mistake is blamed, and a real
+    no_pdf render is still named, at its own noise."""
+    pytest.importorskip("mitsuba", reason="Mitsuba 3 renders the ground truth")
+    from harness.bench.mistakes import SIZES, scene_path
+    from harness.grade import build_group
+    from harness.grade.mistakes import NOISE_SLACK
+    from harness.grade.submission import read_submission
+    from renderer.imageio import write_png
+
+    size = SIZES["tiny"]
+    path = scene_path(size, size.scenes[0])
+    config = Config.parse(size.flags, Config(semantics="course"))
+    grader = build_group(path, config, k=size.k, ref_spp=None, cache_dir=tmp_path,
+                         refresh=False, alpha=0.01, block=None, resolution=0.05).grader
+    scene = load(path)
+
+    def grade(cfg: Config):
+        png = tmp_path / "submission.png"
+        write_png(png, render(scene, cfg).mean)
+        return grader.grade(read_submission(png, cfg.width, cfg.height))
+
+    g = grade(config.with_(seed=0x3E00002D))
+    assert g.verdict == "biased" and g.cause, g.summary
+    white = next(r for r in g.cause["ranking"] if r["name"] == "no_pdf")
+    assert white["p_value"] > 0.01 and white["noise"] > 100 * NOISE_SLACK, white
+    assert not white["fits"] and g.cause["name"] not in CATALOGUE, g.cause
+    g = grade(config.with_(seed=0x0D2B0001, mistake="no_pdf"))
+    assert g.cause and g.cause["name"] == "no_pdf", g.summary
+
+
+def test_a_fit_needing_far_more_noise_than_the_truth_does_not_fit():
+    """harness.grade.mistakes.choose: a candidate whose family rejects nothing is still no
+    fit when the submission's noise ratio against it is beyond NOISE_SLACK times the one
+    against the truth; below it, the same family fits and is named."""
+    from types import SimpleNamespace
+
+    from harness.grade.mistakes import NOISE_SLACK, Fit, choose
+
+    def family(reject: bool):
+        blocks = SimpleNamespace(se=np.ones(4), tested=np.ones(4, dtype=bool),
+                                 estimate=np.zeros(4))
+        return SimpleNamespace(reject=reject, p_family=1e-9 if reject else 0.5, blocks=blocks)
+
+    far = Fit("white", "every pixel clips", family(False), 1.5 * NOISE_SLACK)
+    other = Fit("other", "another mistake", family(True), 1.0)
+    assert not far.fits and choose([far, other], None) is None
+    near = Fit("white", "every pixel clips", family(False), 0.9 * NOISE_SLACK)
+    assert near.fits and choose([near, other], None)["name"] == "white"
+
+
 def test_bench_counts_only_a_tie_within_the_margin_as_indistinguishable():
     """harness.bench mistakes: an `ambiguous` cause is "indistinguishable here" only when
     every other tied candidate's expected image is within the naming margin of the true

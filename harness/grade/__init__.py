@@ -336,7 +336,7 @@ class Grader:
         cause = None
         if fam.reject:
             verdict = "biased"
-            cause = self.explain(sub, fam)
+            cause = self.explain(sub, fam, rho)
         elif light > 0 and mdb > self.resolution:
             verdict = "cannot tell"
             seen = (f"only {DETECTABLE_KIND} of {_share(mdb)} or more would be detected "
@@ -356,15 +356,23 @@ class Grader:
                      block_bias=block_bias, no_power=no_power,
                      noise_ratios={name: float(r[Y]) for name, r in rho.items()})
 
-    def explain(self, sub: Submission, fam: Family) -> dict | None:
+    def explain(self, sub: Submission, fam: Family, rho: dict[str, np.ndarray]
+                ) -> dict | None:
         """Fit the submission against the expected images of known mistakes (each
         candidate's own null model, or the other truth's own grader: its noise and centre)
         with the same family of tests, and as a fallback against a free global scale (fitted
         on the whole image: a correct render's null model moved to first order, which
         keeps its clipping; a fallback, worded as only a scale); harness.grade.mistakes.choose
         names the cause, or None.  Where the submission is consistent with the other truth,
-        that is the cause, and nothing else is fitted."""
+        that is the cause, and nothing else is fitted.
+
+        rho: the submission's noise ratios against the truth (`_test`).  Each fit keeps
+        the ratio of its own to that (Fit.noise): a hypothesis fits only where it does not
+        need the submission much noisier than the truth does (harness.grade.mistakes.
+        NOISE_SLACK), or a candidate that clips every pixel, with almost no variance, would
+        fit any image at a noise ratio in the hundreds."""
         fits = []
+        truth_noise = float(rho["whole"][Y])
         # The other ground truth first: a submission consistent with it is right by that
         # truth's own definition, which is what explains it here ("consistent with course,
         # biased against physics: the starter code"), and the known mistakes, each a
@@ -373,30 +381,33 @@ class Grader:
             try:
                 if cand.judge is not None:
                     other = cand.judge()
-                    cfam, _ = other._test(sub.values, other.null(sub.encoding))
+                    cfam, crho = other._test(sub.values, other.null(sub.encoding))
                 else:
-                    cfam, _ = self._test(sub.values, self.candidate_null(cand, sub.encoding))
+                    cfam, crho = self._test(sub.values,
+                                            self.candidate_null(cand, sub.encoding))
             except UserError:
                 continue
-            fits.append(Fit(cand.name, cand.cause, cfam))
-            if cand.judge is not None and not cfam.reject:
+            fits.append(Fit(cand.name, cand.cause, cfam, float(crho["whole"][Y]) / truth_noise))
+            if cand.judge is not None and fits[-1].fits:
                 return choose(fits[-1:], None)
-        return choose(fits, self._scale_fit(sub, fam))
+        return choose(fits, self._scale_fit(sub, fam, truth_noise))
 
-    def _scale_fit(self, sub: Submission, fam: Family) -> Fit | None:
+    def _scale_fit(self, sub: Submission, fam: Family, truth_noise: float) -> Fit | None:
         """The fallback hypothesis of `explain`: ground truth times the whole image's
-        fitted scale, a correct render's null model moved there to first order."""
+        fitted scale, a correct render's null model moved there to first order;
+        truth_noise, the submission's noise ratio against the truth (Fit.noise)."""
         whole = fam.pooled_by_name("whole")
         if whole is None or not math.isfinite(whole.scale_se) or whole.fitted_scale <= -1.0:
             return None
         c = self.centre
         lam = 1.0 + whole.fitted_scale
-        sfam, _ = self._test(sub.values, self.null(sub.encoding).recentred(
+        sfam, srho = self._test(sub.values, self.null(sub.encoding).recentred(
             lam * c.mean, lam**2 * c.var, c.dof))
         word = "dark" if lam < 1 else "bright"
         return Fit("global_scale", f"a global scale fits: the whole image is "
                    f"{abs(lam - 1):.1%} too {word} (×{lam:.3f}), as from a wrong constant "
-                   f"factor (a pdf, a π, a roulette compensation)", sfam)
+                   f"factor (a pdf, a π, a roulette compensation)", sfam,
+                   float(srho["whole"][Y]) / truth_noise)
 
 
 @dataclass(frozen=True)

@@ -99,14 +99,31 @@ def candidates_for(scene: Scene, config: Config, expected_for: Callable[[Config]
     return out
 
 
+# A hypothesis fits only where the submission's noise ratio fitted against it is at most this
+# many times the one fitted against the truth (Fit.noise).  The right candidate's replicates
+# have the submission's own noise, so against it ρ̂ ≈ 1, and against the truth ρ̂ ≥ 1; a
+# candidate whose every pixel clips has almost no variance, reads a submission unlike it as
+# hundreds of times noisier, and with that noise no test rejects: it fitted a correct render
+# of the bundled cornell_spheres (-s 16 -l 2 -m 2 -r 32 24) that had falsely alarmed.
+NOISE_SLACK = 2.0
+
+
 @dataclass
 class Fit:
     """One hypothesis run through the grader's family of tests: the hypothesis' name, its
-    cause in words, and the family (its Σz² and whether it rejects)."""
+    cause in words, the family (its Σz² and whether it rejects), and noise, the
+    submission's noise ratio ρ̂ against the hypothesis over its ρ̂ against the truth (whole
+    image, luminance)."""
 
     name: str
     text: str
     family: Family
+    noise: float = 1.0
+
+    @property
+    def fits(self) -> bool:
+        """Nothing rejects, at a noise the submission shows against the truth too."""
+        return not self.family.reject and self.noise <= NOISE_SLACK
 
 
 def deviance(families: Sequence[Family]) -> list[float]:
@@ -135,16 +152,16 @@ def choose(fits: Sequence[Fit], scale: Fit | None) -> dict | None:
     """The likely cause of a biased submission, or None.
 
     A known mistake is named only when it fits (the family of tests against its expected
-    image rejects nothing) and is clearly better than the runner-up among those that fit
-    (its deviance smaller by CLEAR_MARGIN); two that fit about equally are both named as
-    "cannot be told apart" and neither is blamed (AMBIGUOUS, or beside a global scale that
-    fits).  Otherwise, a global scale that fits is reported as what it is, a scale, not a
-    diagnosis."""
+    image rejects nothing, at a noise near the truth's: Fit.fits) and is clearly better
+    than the runner-up among those that fit (its deviance smaller by CLEAR_MARGIN); two
+    that fit about equally are both named as "cannot be told apart" and neither is blamed
+    (AMBIGUOUS, or beside a global scale that fits).  Otherwise, a global scale that fits
+    is reported as what it is, a scale, not a diagnosis."""
     dev = dict(zip((f.name for f in fits), deviance([f.family for f in fits]), strict=True))
     ranked = sorted(fits, key=lambda f: dev[f.name])
-    ranking = [{"name": f.name, "deviance": dev[f.name], "fits": not f.family.reject,
-                "p_value": f.family.p_family} for f in ranked]
-    good = [f for f in ranked if not f.family.reject]
+    ranking = [{"name": f.name, "deviance": dev[f.name], "fits": f.fits,
+                "p_value": f.family.p_family, "noise": f.noise} for f in ranked]
+    good = [f for f in ranked if f.fits]
     margin = dev[good[1].name] - dev[good[0].name] if len(good) > 1 else math.inf
     if good and margin >= CLEAR_MARGIN:
         best = good[0]
@@ -152,7 +169,7 @@ def choose(fits: Sequence[Fit], scale: Fit | None) -> dict | None:
                 "margin": margin, "runner_up": good[1].name if len(good) > 1 else None,
                 "also": [], "ranking": ranking}
     tied = [f.name for f in good if dev[f.name] - dev[good[0].name] < CLEAR_MARGIN]
-    if scale is None or scale.family.reject:
+    if scale is None or not scale.fits:
         if not tied:
             return None
         return {"name": AMBIGUOUS, "text": f"{' and '.join(tied)} fit about equally: this "
