@@ -5,6 +5,7 @@ tiny images keep the file fast."""
 
 from __future__ import annotations
 
+import json
 from dataclasses import replace
 from pathlib import Path
 
@@ -223,6 +224,37 @@ def test_a_fit_needing_far_more_noise_than_the_truth_does_not_fit():
     assert not far.fits and choose([far, other], None) is None
     near = Fit("white", "every pixel clips", family(False), 0.9 * NOISE_SLACK)
     assert near.fits and choose([near, other], None)["name"] == "white"
+
+
+def test_bench_resumed_after_a_cut_counts_as_the_uninterrupted_run(tmp_path):
+    """harness.bench mistakes --resume: a run stopped after its first round and resumed
+    from the record it kept ends with the uninterrupted run's counts (every trial has its
+    own seeds); a record of another run (other planned trials: other seeds) is refused."""
+    pytest.importorskip("mitsuba", reason="Mitsuba 3 renders the ground truth")
+    from harness import jsonio
+    from harness.bench.mistakes import SIZES, run
+
+    class Cut(Exception):
+        pass
+
+    kept = []
+
+    def cut(record: dict) -> None:
+        kept.append(json.loads(jsonio.dumps(record)))
+        raise Cut
+
+    def bench(**kw) -> dict:
+        return run(SIZES["tiny"], cache_dir=tmp_path, truth="course", names=["no_cos"],
+                   log=lambda _: None, **kw)
+
+    with pytest.raises(Cut):
+        bench(trials=2, keep=cut)
+    assert kept[0]["trials"] == 1
+    resumed, whole = bench(trials=2, resume=kept[0]), bench(trials=2)
+    for key in ("trials", "mistakes", "correct"):
+        assert resumed[key] == whole[key], key
+    with pytest.raises(UserError, match="seeds"):
+        bench(trials=3, resume=kept[0])
 
 
 def test_bench_counts_only_a_tie_within_the_margin_as_indistinguishable():

@@ -34,6 +34,7 @@ its correct image and each mistake under seeds of its own (`trial_seed`), from
 
 from __future__ import annotations
 
+import json
 import math
 import tempfile
 import time
@@ -165,24 +166,34 @@ def outcome(grade, truth: str, close: dict[str, float] | None = None) -> str:
 
 def run(size: Size, *, trials: int, cache_dir: Path, truth: str, names: list[str] | None,
         seed_base: int = SEED_BASE, log=print,
-        keep: Callable[[dict], None] | None = None) -> dict:
+        keep: Callable[[dict], None] | None = None, resume: dict | None = None) -> dict:
     """Render, grade and count; returns the bench's JSON record: per mistake the totals
     over scenes and, per scene, its outcomes, detectability and nearest other candidate;
     per scene the mistakes that do not change its image.  Every scene's grader is set up
     first, then the trials run a round at a time over every scene and mistake, and
     keep(record), when given, stores the record after each round: a run cut short still
-    has the same number of trials of every mistake."""
+    has the same number of trials of every mistake.  resume: such a record of a run cut
+    short with the same size, truth, seeds and mistakes; its counts are kept and the
+    rounds it did not reach are run (each trial's seeds are its own, `trial_seed`, so the
+    result is the uninterrupted run's)."""
     rows: dict[str, dict] = {}
     correct = {"trials": 0, "blamed": 0, "biased": 0}
     inapplicable: dict[str, list[str]] = {}
     alpha = 0.01
     slot = {n: 1 + i for i, n in enumerate(CATALOGUE)}
     t_start = time.perf_counter()
-    record = {"size": size.flags, "scenes": list(size.scenes), "truth": truth,
+    record = {"size": size.flags, "scenes": list(size.scenes), "truth": truth, "names": names,
               "trials": 0, "k": size.k, "seed_base": seed_base,
               "seeds": [seed_base, trial_seed(seed_base, len(size.scenes), 0, trials, 0) - 1],
               "alpha": alpha, "power": POWER, "mistakes": rows, "inapplicable": inapplicable,
               "correct": correct, "seconds": 0.0}
+    start = 0
+    if resume is not None:
+        start, seconds = _resumed(record, resume)
+        t_start -= seconds
+        record["trials"] = start
+        rows.update(resume["mistakes"])
+        correct.update(resume["correct"])
     setups = []
     for si, rel in enumerate(size.scenes):
         path = scene_path(size, rel)
@@ -204,15 +215,15 @@ def run(size: Size, *, trials: int, cache_dir: Path, truth: str, names: list[str
             nearest, margin, close = apart[name]
             row = rows.setdefault(name, {"trials": 0, "wrong": {}, "detectable": {},
                                          **{o: 0 for o in OUTCOMES if o != "wrong"}})
-            row["detectable"][path.stem] = {
+            row["detectable"].setdefault(path.stem, {
                 "detectable": seen, "max_z": z, "nearest": nearest, "margin": margin,
                 "close": close, "trials": 0, "wrong": {},
-                **{o: 0 for o in OUTCOMES if o != "wrong"}}
+                **{o: 0 for o in OUTCOMES if o != "wrong"}})
         setups.append((si, path, config, grader, scene, build_accel(scene), chosen))
         log(f"{printable(path.name)} {config}: set-up {time.perf_counter() - t0:.0f} s, "
             f"{len(chosen)} mistakes apply")
     with tempfile.TemporaryDirectory() as tmp:
-        for trial in range(trials):
+        for trial in range(start, trials):
             for si, path, config, grader, scene, acc, chosen in setups:
                 def grade(cfg: Config, *, grader=grader, scene=scene, acc=acc):
                     png = Path(tmp) / "submission.png"
@@ -243,6 +254,27 @@ def run(size: Size, *, trials: int, cache_dir: Path, truth: str, names: list[str
             if keep is not None:
                 keep(record)
     return record
+
+
+RESUMED_KEYS = ("size", "scenes", "truth", "names", "k", "seed_base", "seeds", "alpha")
+
+
+def _resumed(record: dict, resume: dict) -> tuple[int, float]:
+    """The rounds a record to resume has done and the seconds they took, after checking
+    that it is this run's: the same size, truth, mistakes asked for and seeds (their range
+    fixes the planned trials).  A mismatch is the user's error: a record of another run."""
+    try:
+        differs = [k for k in RESUMED_KEYS if resume[k] != record[k]]
+        done, seconds = int(resume["trials"]), float(resume["seconds"])
+        if set(resume["correct"]) != set(record["correct"]) or not isinstance(
+                resume["mistakes"], dict):
+            differs.append("counts")
+    except (KeyError, TypeError, ValueError) as e:
+        raise UserError(f"not a mistakes bench record ({e})", where="--resume") from None
+    if differs:
+        raise UserError(f"the record is of another run ({', '.join(differs)} differ): run "
+                        "without --resume, or with the same options", where="--resume")
+    return done, seconds
 
 
 def table(record: dict) -> str:
@@ -304,6 +336,9 @@ def main(argv: list[str]) -> int:
     p.add_argument("--json", type=Path, default=default_json(),
                    help=f"write the record as JSON here [{default_json()}, where the report "
                    "reads it]")
+    p.add_argument("--resume", action="store_true",
+                   help="go on from the record at --json, of a run with the same options "
+                   "cut short")
     args = p.parse_args(argv)
     size = SIZES[args.size or "quick"]
     names = args.mistakes.split(",") if args.mistakes else None
@@ -315,8 +350,16 @@ def main(argv: list[str]) -> int:
     def keep(record: dict) -> None:
         write_text(args.json, jsonio.dumps(record, indent=2) + "\n")
 
+    resume = None
+    if args.resume:
+        try:
+            resume = json.loads(args.json.read_text(encoding="utf-8"))
+        except (OSError, ValueError) as e:
+            raise UserError(f"cannot read the record to resume ({e})",
+                            path=str(args.json)) from None
     record = run(size, trials=args.trials or size.trials, cache_dir=args.cache_dir,
-                 truth=args.truth, names=names, seed_base=args.seed_base, keep=keep)
+                 truth=args.truth, names=names, seed_base=args.seed_base, keep=keep,
+                 resume=resume)
     print(table(record))
     keep(record)
     return 0
