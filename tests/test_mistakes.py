@@ -128,6 +128,22 @@ def test_no_zero_bounce_is_judged_through_the_camera_in_use(box):
     assert not CATALOGUE["no_zero_bounce"].applies(box, small)
 
 
+@pytest.mark.parametrize("preset", ["tiny", "quick"])
+def test_report_lists_no_zero_bounce_where_its_view_shows_the_light(box, preset):
+    """The report's Known mistakes (harness.report.mistakes.applicable) at the tiny and
+    quick presets: their 32×24 and 96×72 renders keep the 480×360 field of view, which
+    shows cornell_spheres' ceiling light, so no_zero_bounce is listed; the binary's camera
+    for that -r alone would have left it out."""
+    from harness.plan import PRESETS
+    from harness.report.mistakes import applicable
+
+    p = PRESETS[preset]
+    run = SceneRun("box", Path("box"), box, view=p.view)
+    cfg = p.base().with_(max_depth=5)
+    assert "no_zero_bounce" in applicable(run, cfg)
+    assert not CATALOGUE["no_zero_bounce"].applies(box, cfg)
+
+
 def test_no_jitter_point_samples_the_pixel_centre(box):
     cfg = Config.parse("-s 4 -r 96 72")
     bad = render(box, cfg.with_(mistake="no_jitter"), shading="normals").mean

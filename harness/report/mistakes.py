@@ -24,6 +24,7 @@ from harness.compare import error_map_png, luminance
 from harness.pipeline import SceneRun
 from harness.plan import Plan
 from harness.report.items import RATIO_FLOOR, Context, Item, _finite, _guarded, _rel
+from renderer.config import Config
 from renderer.imageio import write_png
 from renderer.mistakes import CATALOGUE
 
@@ -47,6 +48,14 @@ def detection_rates(path: Path) -> dict[str, dict]:
             for name, r in rows.items()}
 
 
+def applicable(run: SceneRun, config: Config) -> list[str]:
+    """The catalogued mistakes that change `config`'s image as the report renders it:
+    through the run's camera (the preset's view, SceneRun.camera), which can show an
+    emitter the binary's camera for the same -r leaves out (no_zero_bounce)."""
+    camera = run.camera(config)
+    return [n for n, m in CATALOGUE.items() if m.applies(run.scene, config, camera)]
+
+
 def mistakes_item(ctx: Context, work_run: SceneRun, slug: str, plan: Plan) -> Item | None:
     """The section's item for one scene, or None when the plan has no accumulating config
     with direct light."""
@@ -56,8 +65,8 @@ def mistakes_item(ctx: Context, work_run: SceneRun, slug: str, plan: Plan) -> It
         return None
     base = max(shown, key=lambda p: (p.config.max_depth <= SHOWN_DEPTH, p.config.max_depth,
                                      p.config.light_samples)).config
-    camera = work_run.camera(base)  # the preset's view, which may see more than the binary's
-    names = [n for n, m in CATALOGUE.items() if m.applies(work_run.scene, base, camera)]
+    names = applicable(work_run, base)
+    camera = work_run.camera(base)
     bench_path = default_json(ctx.ref_cache.parent)
     bench = bench_path.read_bytes() if bench_path.is_file() else b""
 
