@@ -5,12 +5,14 @@ tiny images keep the file fast."""
 
 from __future__ import annotations
 
+import json
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from harness.pipeline import SceneRun
 from renderer.collada import load
 from renderer.config import Config
 from renderer.errors import UserError
@@ -112,6 +114,36 @@ def test_no_zero_bounce_applies_only_where_the_camera_sees_an_emitter(box):
     assert CATALOGUE["no_zero_bounce"].applies(box, Config.parse("-s 2 -m 0 -r 8 400"))
 
 
+def test_no_zero_bounce_is_judged_through_the_camera_in_use(box):
+    """The report and the gates render through a preset's view (Preset.view: 480×360's
+    field of view at fewer pixels), which keeps the ceiling light that the binary's 24×18
+    view leaves out: through that camera the mistake blacks out pixels, and applies says
+    so, where the binary's camera would have dropped it."""
+    small = Config.parse(f"-s 2 -m 2 {SIZE}")
+    view = SceneRun("box", Path("box"), box, view=(480, 360)).camera(small)
+    ok = render(box, small, camera=view).mean
+    bad = render(box, small.with_(mistake="no_zero_bounce"), camera=view).mean
+    assert (np.abs(bad - ok).max(axis=-1) > 0).any()
+    assert CATALOGUE["no_zero_bounce"].applies(box, small, view)
+    assert not CATALOGUE["no_zero_bounce"].applies(box, small)
+
+
+@pytest.mark.parametrize("preset", ["tiny", "quick"])
+def test_report_lists_no_zero_bounce_where_its_view_shows_the_light(box, preset):
+    """The report's Known mistakes (harness.report.mistakes.applicable) at the tiny and
+    quick presets: their 32×24 and 96×72 renders keep the 480×360 field of view, which
+    shows cornell_spheres' ceiling light, so no_zero_bounce is listed; the binary's camera
+    for that -r alone would have left it out."""
+    from harness.plan import PRESETS
+    from harness.report.mistakes import applicable
+
+    p = PRESETS[preset]
+    run = SceneRun("box", Path("box"), box, view=p.view)
+    cfg = p.base().with_(max_depth=5)
+    assert "no_zero_bounce" in applicable(run, cfg)
+    assert not CATALOGUE["no_zero_bounce"].applies(box, cfg)
+
+
 def test_no_jitter_point_samples_the_pixel_centre(box):
     cfg = Config.parse("-s 4 -r 96 72")
     bad = render(box, cfg.with_(mistake="no_jitter"), shading="normals").mean
@@ -153,6 +185,92 @@ def test_tiny_bench_names_mistakes_and_blames_no_correct_render(tmp_path):
     for name in names:
         row = record["mistakes"][name]
         assert row["right"] == row["trials"] == 1, (name, row)
+
+
+def test_an_all_white_candidate_does_not_take_the_blame_for_a_false_alarm(tmp_path):
+    """The tiny bench's correct render of seed 0x3E00002D falsely alarms (p = 0.0016), and
+    was blamed on no_pdf: at -r 32 24 no_pdf clips every pixel, its null model has almost
+    no variance, and against it the submission's noise ratio came out 360 times the one
+    against the truth, at which no test rejects.  A candidate now fits only near the
+    truth's noise (harness.grade.mistakes.NOISE_SLACK): no mistake is blamed, and a real
+    no_pdf render is still named, at its own noise."""
+    pytest.importorskip("mitsuba", reason="Mitsuba 3 renders the ground truth")
+    from harness.bench.mistakes import SIZES, scene_path
+    from harness.grade import build_group
+    from harness.grade.mistakes import NOISE_SLACK
+    from harness.grade.submission import read_submission
+    from renderer.imageio import write_png
+
+    size = SIZES["tiny"]
+    path = scene_path(size, size.scenes[0])
+    config = Config.parse(size.flags, Config(semantics="course"))
+    grader = build_group(path, config, k=size.k, ref_spp=None, cache_dir=tmp_path,
+                         refresh=False, alpha=0.01, block=None, resolution=0.05).grader
+    scene = load(path)
+
+    def grade(cfg: Config):
+        png = tmp_path / "submission.png"
+        write_png(png, render(scene, cfg).mean)
+        return grader.grade(read_submission(png, cfg.width, cfg.height))
+
+    g = grade(config.with_(seed=0x3E00002D))
+    assert g.verdict == "biased" and g.cause, g.summary
+    white = next(r for r in g.cause["ranking"] if r["name"] == "no_pdf")
+    assert white["p_value"] > 0.01 and white["noise"] > 100 * NOISE_SLACK, white
+    assert not white["fits"] and g.cause["name"] not in CATALOGUE, g.cause
+    g = grade(config.with_(seed=0x0D2B0001, mistake="no_pdf"))
+    assert g.cause and g.cause["name"] == "no_pdf", g.summary
+
+
+def test_a_fit_needing_far_more_noise_than_the_truth_does_not_fit():
+    """harness.grade.mistakes.choose: a candidate whose family rejects nothing is still no
+    fit when the submission's noise ratio against it is beyond NOISE_SLACK times the one
+    against the truth; below it, the same family fits and is named."""
+    from types import SimpleNamespace
+
+    from harness.grade.mistakes import NOISE_SLACK, Fit, choose
+
+    def family(reject: bool):
+        blocks = SimpleNamespace(se=np.ones(4), tested=np.ones(4, dtype=bool),
+                                 estimate=np.zeros(4))
+        return SimpleNamespace(reject=reject, p_family=1e-9 if reject else 0.5, blocks=blocks)
+
+    far = Fit("white", "every pixel clips", family(False), 1.5 * NOISE_SLACK)
+    other = Fit("other", "another mistake", family(True), 1.0)
+    assert not far.fits and choose([far, other], None) is None
+    near = Fit("white", "every pixel clips", family(False), 0.9 * NOISE_SLACK)
+    assert near.fits and choose([near, other], None)["name"] == "white"
+
+
+def test_bench_resumed_after_a_cut_counts_as_the_uninterrupted_run(tmp_path):
+    """harness.bench mistakes --resume: a run stopped after its first round and resumed
+    from the record it kept ends with the uninterrupted run's counts (every trial has its
+    own seeds); a record of another run (other planned trials: other seeds) is refused."""
+    pytest.importorskip("mitsuba", reason="Mitsuba 3 renders the ground truth")
+    from harness import jsonio
+    from harness.bench.mistakes import SIZES, run
+
+    class Cut(Exception):
+        pass
+
+    kept = []
+
+    def cut(record: dict) -> None:
+        kept.append(json.loads(jsonio.dumps(record)))
+        raise Cut
+
+    def bench(**kw) -> dict:
+        return run(SIZES["tiny"], cache_dir=tmp_path, truth="course", names=["no_cos"],
+                   log=lambda _: None, **kw)
+
+    with pytest.raises(Cut):
+        bench(trials=2, keep=cut)
+    assert kept[0]["trials"] == 1
+    resumed, whole = bench(trials=2, resume=kept[0]), bench(trials=2)
+    for key in ("trials", "mistakes", "correct"):
+        assert resumed[key] == whole[key], key
+    with pytest.raises(UserError, match="seeds"):
+        bench(trials=3, resume=kept[0])
 
 
 def test_bench_counts_only_a_tie_within_the_margin_as_indistinguishable():
