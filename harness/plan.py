@@ -316,7 +316,10 @@ def plan(scene: Scene, base: Config | None = None) -> Plan:
     """The configs a write-up of this scene needs, and why any family is left out.
 
     `base` supplies resolution, spp, seed and the semantics; the plan sets only what each
-    config is about.  Each truth leaves out what it cannot judge: under physical, a scene
+    config is about.  A scene whose lights all emit nothing (the course's `_unlit` scenes)
+    renders black under every config, and a comparison
+    of black with black proves nothing, so only -m 0 is planned there.  Each truth leaves
+    out what it cannot judge: under physical, a scene
     with emissive meshes beyond zero bounce (our renderer, like the course's code, never
     lights with them); under course, the flags the course binary lacks (-o, --rr) and the
     adaptive gate (the staff's early stop keeps n samples' sum over n − 1 by design, and
@@ -344,6 +347,12 @@ def plan(scene: Scene, base: Config | None = None) -> Plan:
             "lights with them (no light is made for them): beyond zero bounce it does not "
             "converge to physics, so only -m 0 is judged here; the course truth, in which "
             "they emit nothing, judges the rest")
+        return out
+    if not emissive and not (scene.lights.radiance > 0).any():
+        out.left_out[ANY_CONFIG] = (
+            "no light of the scene emits (every light's radiance is 0) and no surface is "
+            "emissive: every image is black whatever the flags, so beyond -m 0 there is "
+            "nothing to judge")
         return out
     if not has_area and not emissive:  # camera rays that miss see black, sky light or not
         out.left_out["zero_bounce_sweep"] = (

@@ -81,6 +81,14 @@ def test_plan_of_an_area_lit_box_has_every_family():
     assert not {"light_sample_sweep", "multi_bounce_sweep", "zero_bounce_sweep"} & set(p.left_out)
 
 
+def test_plan_of_a_scene_whose_lights_emit_nothing_is_zero_bounce_only():
+    box = np.concatenate([quad(0.0), quad(1.0)[:, ::-1]])
+    p = plan(scene_with(box, [{**AREA, "radiance": (0, 0, 0)}]), Config(spp=64))
+    assert p.names() == ["zero_bounce"]
+    assert "radiance is 0" in p.why_not("depth_5")
+    assert "depth_5" in plan(scene_with(box, [AREA]), Config(spp=64)).names()
+
+
 def test_interreflection_probe():
     assert not has_interreflection(scene_with(quad(), [POINT]))
     assert has_interreflection(scene_with(np.concatenate([quad(0.0), quad(1.0)]), [POINT]))
