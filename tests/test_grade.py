@@ -34,6 +34,7 @@ from harness.grade.calibrate import (
     Centre,
     calibrate,
     calibration_key,
+    clipped_variance,
     code_values,
     encode_fast,
     null_model,
@@ -358,6 +359,33 @@ def test_null_model_interval_values_and_floor():
     clipped = null_model(x * 10, np.full((2, 2, 3), 2.0), np.zeros((2, 2, 3)), 100, "png")
     assert np.all(clipped.sensitivity == 0)
     assert np.all(clipped.expected[..., :3] == THRESHOLDS[255])
+
+
+def test_clipped_variance_is_the_censored_normals():
+    rng = np.random.default_rng(11)
+    for mu, sd in ((1.2, 0.2), (0.5, 0.3), (2.0, 0.5), (1.0, 1e-9)):
+        x = np.minimum(rng.normal(mu, sd, 400_000), 1.0)
+        assert np.isclose(clipped_variance(np.array(mu), np.array(sd * sd), 1.0), x.var(),
+                          rtol=0.05, atol=1e-12)
+    assert clipped_variance(np.array(2.0), np.array(0.0), 1.0) == 0.0
+
+
+def test_every_replicate_clipping_a_pixel_does_not_make_it_certain():
+    """Where all K replicates clip, their code values have no spread, yet a correct render
+    dips below the clip as often as its radiance's spread says: the submission term keeps
+    that censored normal's variance (and Y at least its channels' fully correlated sum)."""
+    rng = np.random.default_rng(3)
+    x = np.repeat(1.2 + 0.3 * np.abs(rng.normal(size=(16, 2, 2, 1))), 3, axis=-1)
+    null = null_model(x, np.full((2, 2, 3), 1.6), np.zeros((2, 2, 3)), 100, "png")
+    assert np.all(null.clip_prob == 1.0)
+    want = clipped_variance(x.mean(0), x.var(0, ddof=1), THRESHOLDS[255])
+    assert np.allclose(null.terms[0].var[..., :3], want) and np.all(want > 0)
+    assert np.allclose(null.terms[0].var[..., 3], want[..., 0])  # grey: Σw = 1
+    dip = np.concatenate([x, np.full_like(x[:1], 0.5)])  # one replicate below the clip:
+    some = null_model(dip, np.full((2, 2, 3), 1.6), np.zeros((2, 2, 3)), 100, "png")
+    g = code_values(encode_fast(dip[..., 0]))             # the spread is then the codes'
+    assert np.all(some.clip_prob < 1.0)
+    assert np.allclose(some.terms[0].var[..., 0], g.var(0, ddof=1))
 
 
 # ----------------------------------------------------------------------------- PNG forms

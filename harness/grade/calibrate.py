@@ -51,6 +51,12 @@ Variance of g(submission) − Ê[g], four independent terms:
    whose noise is far below one code (a smooth, nearly deterministic region) would get zero
    variance from K replicates that all fell into one code, and a submission that falls into
    the neighbouring code — the same radiance to within rounding — would reject.
+   Likewise where every replicate clips: their g are all THRESHOLDS[255] and term 1 is 0,
+   yet a correct render dips below the clip as often as its radiance's spread says, and
+   one such pixel rejected its block at z = −5.9 (a correct `double_emission` candidate
+   in the mistakes bench, whose 16 replicates had all missed a dip about one render in a
+   hundred shows).  There term 1 is taken no smaller than Var[min(X, clip)] for X normal
+   with the replicates' radiance mean and variance (`clipped_variance`).
 
 A submission noisier than ours (fewer samples, another estimator) clips more often, so near
 the clip its E[g] is lower, not only its variance higher: `NullModel.widened` rebuilds the
@@ -69,6 +75,7 @@ error was carried and 0 of 10 after, at a quarter of our spp 10 and still 5 of 1
 
 from __future__ import annotations
 
+import math
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -76,6 +83,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
+from scipy.special import ndtr
 
 from harness import caches, identity
 from harness.compare import LUMINANCE_WEIGHTS
@@ -395,6 +403,34 @@ def widening(noise: np.ndarray, k: int) -> np.ndarray:
     return np.sqrt((np.asarray(noise, dtype=np.float64) * k - 1.0) / (k - 1.0))
 
 
+def clipped_variance(mean: np.ndarray, var: np.ndarray, clip: float) -> np.ndarray:
+    """Var[min(X, clip)] for X ~ N(mean, var), elementwise: the variance a censored normal
+    keeps, from the moments of X below the clip (a = (clip − μ)/σ: E[X·1{X<clip}] =
+    μΦ(a) − σφ(a), E[X²·1{X<clip}] = (μ² + σ²)Φ(a) − σφ(a)(μ + clip)); 0 where var is."""
+    mean = np.asarray(mean, np.float64)
+    sd = np.sqrt(np.maximum(np.asarray(var, np.float64), 0.0))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        a = np.where(sd > 0, (clip - mean) / sd, np.inf)
+    cdf, pdf = ndtr(a), np.exp(-0.5 * np.minimum(a * a, 1e4)) / math.sqrt(2 * math.pi)
+    pdf = np.where(np.isfinite(a), pdf, 0.0)
+    ey = mean * cdf - sd * pdf + clip * (1 - cdf)
+    ey2 = (mean * mean + sd * sd) * cdf - sd * pdf * (mean + clip) + clip * clip * (1 - cdf)
+    return np.where(sd > 0, np.maximum(ey2 - ey * ey, 0.0), 0.0)
+
+
+def _clip_floor(var_sub: np.ndarray, mean_x: np.ndarray, var_x: np.ndarray,
+                always_clipped: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """var_sub (H,W,4) raised, in the channels where every replicate clips, to
+    `clipped_variance` of the replicates' radiance (mean_x, var_x: (H,W,3)); Y's to that
+    of its channels taken as fully correlated, (Σ w·σ)², the most they can add, where any
+    of them was raised."""
+    floor = np.where(always_clipped, clipped_variance(mean_x, var_x, THRESHOLDS[255]), 0.0)
+    rgb = np.maximum(var_sub[..., :3], floor)
+    y = np.where(always_clipped.any(-1),
+                 np.maximum(var_sub[..., 3], (np.sqrt(rgb) @ w) ** 2), var_sub[..., 3])
+    return np.concatenate([rgb, y[..., None]], axis=-1)
+
+
 def null_model(replicates: np.ndarray, centre: np.ndarray, centre_var: np.ndarray,
                centre_dof: np.ndarray | float, encoding: str, block: int = 8,
                noise: np.ndarray | None = None) -> NullModel:
@@ -433,6 +469,8 @@ def null_model(replicates: np.ndarray, centre: np.ndarray, centre_var: np.ndarra
             g = x.astype(np.float32).astype(np.float64)
             chans.append((x, g, np.ones(x.shape, bool), np.zeros(x.shape[1:])))
     mean = np.stack([ch[0].mean(0) for ch in chans], axis=-1)
+    x_var = np.stack([ch[0].var(0, ddof=1) for ch in chans], axis=-1)
+    always_clipped = np.stack([~ch[2].any(0) for ch in chans], axis=-1)
     m_rgb = np.stack([(ch[0] * ch[2]).mean(0) for ch in chans], axis=-1)
     clip_prob = 1.0 - np.stack([ch[2].mean(0) for ch in chans], axis=-1)
     quant = np.stack([ch[3] for ch in chans], axis=-1)
@@ -452,6 +490,8 @@ def null_model(replicates: np.ndarray, centre: np.ndarray, centre_var: np.ndarra
     del chans
     per.append(stats(gy, xsy))
     g_mean, var_sub, third, var_cal = (np.stack(col, axis=-1) for col in zip(*per, strict=True))
+    if encoding == "png":
+        var_sub = _clip_floor(var_sub, mean, x_var, always_clipped, w)
     expected = g_mean + with_luminance(s * (centre - mean))
     quant4 = np.concatenate([quant, (quant @ (w * w))[..., None]], axis=-1)
     terms = [VarianceTerm(var_sub, float(k - 1)),
