@@ -191,7 +191,7 @@ CLI_CASES = [
     ("harness.grade", ["--manifest", "BOM.csv", "--memory-limit", "256"], "BOM.csv: reading "
      "this manifest needs about"),
     ("harness.bench", ["bvh", "--rays", "1073741824", "--memory-limit", "2G"], "1,073,741,824 "
-     "rays and a 1,000,000-triangle build needs about 128.7 GiB"),
+     "random and as many primary rays and a 1,000,000-triangle build needs about 256.7 GiB"),
     # only regular files, refused before they are opened
     ("renderer", ["FIFO.dae"], "FIFO.dae: is a FIFO (named pipe), not a regular scene file"),
     ("renderer", ["SOCKET.dae"], "SOCKET.dae: is a socket, not a regular scene file"),
