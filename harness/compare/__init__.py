@@ -139,7 +139,7 @@ def sample_k3(result: RenderResult) -> np.ndarray | None:
     """Per pixel (H,W), the unbiased third cumulant of one sample's luminance,
     k3 = n²/((n−1)(n−2))·μ̂3 from the render's LUMINANCE_MOMENTS (Σ Y², Σ Y³; 0 below 3
     samples); None when the render has none (another tool's render, or a reference that is
-    the difference of two, whose moments RenderResult.minus makes up)."""
+    the difference of two: RenderResult.minus carries second moments only)."""
     moments = result.extra.get(LUMINANCE_MOMENTS)
     if moments is None:
         return None

@@ -418,13 +418,12 @@ def clipped_variance(mean: np.ndarray, var: np.ndarray, clip: float) -> np.ndarr
     return np.where(sd > 0, np.maximum(ey2 - ey * ey, 0.0), 0.0)
 
 
-def _clip_floor(var_sub: np.ndarray, mean_x: np.ndarray, var_x: np.ndarray,
-                always_clipped: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """var_sub (H,W,4) raised, in the channels where every replicate clips, to
-    `clipped_variance` of the replicates' radiance (mean_x, var_x: (H,W,3)); Y's to that
-    of its channels taken as fully correlated, (Σ w·σ)², the most they can add, where any
-    of them was raised."""
-    floor = np.where(always_clipped, clipped_variance(mean_x, var_x, THRESHOLDS[255]), 0.0)
+def _clip_floor(var_sub: np.ndarray, floor: np.ndarray, always_clipped: np.ndarray,
+                w: np.ndarray) -> np.ndarray:
+    """var_sub (H,W,4) raised to floor (H,W,3): in the channels where every replicate
+    clips (always_clipped), `clipped_variance` of their radiance, 0 elsewhere; Y's to
+    that of its channels taken as fully correlated, (Σ w·σ)², the most they can add,
+    where any channel always clips."""
     rgb = np.maximum(var_sub[..., :3], floor)
     y = np.where(always_clipped.any(-1),
                  np.maximum(var_sub[..., 3], (np.sqrt(rgb) @ w) ** 2), var_sub[..., 3])
@@ -455,7 +454,8 @@ def null_model(replicates: np.ndarray, centre: np.ndarray, centre_var: np.ndarra
     centre = np.asarray(centre, dtype=np.float64)
     w = LUMINANCE_WEIGHTS
     widen = None if noise is None else widening(noise[..., :3], k)
-    chans = []            # per channel R, G, B: (x, g, unclipped, quant), (K,H,W) each
+    # per channel R, G, B: (x, g, unclipped) (K,H,W) each, quant and clip floor (H,W)
+    chans = []
     for c in range(3):
         x = reps[..., c].astype(np.float64)
         if widen is not None:
@@ -464,16 +464,20 @@ def null_model(replicates: np.ndarray, centre: np.ndarray, centre_var: np.ndarra
         if encoding == "png":
             codes = encode_fast(x)
             g = CODE_VALUE[codes] if widen is None else np.where(x < 0, x, CODE_VALUE[codes])
-            chans.append((x, g, codes < 255, CODE_WIDTH2[codes].mean(0) / 12))
+            unclipped = codes < 255
+            floor = np.where(unclipped.any(0), 0.0,
+                             clipped_variance(x.mean(0), x.var(0, ddof=1), THRESHOLDS[255]))
+            chans.append((x, g, unclipped, CODE_WIDTH2[codes].mean(0) / 12, floor))
         else:
             g = x.astype(np.float32).astype(np.float64)
-            chans.append((x, g, np.ones(x.shape, bool), np.zeros(x.shape[1:])))
+            none = np.zeros(x.shape[1:])
+            chans.append((x, g, np.ones(x.shape, bool), none, none))
     mean = np.stack([ch[0].mean(0) for ch in chans], axis=-1)
-    x_var = np.stack([ch[0].var(0, ddof=1) for ch in chans], axis=-1)
-    always_clipped = np.stack([~ch[2].any(0) for ch in chans], axis=-1)
     m_rgb = np.stack([(ch[0] * ch[2]).mean(0) for ch in chans], axis=-1)
     clip_prob = 1.0 - np.stack([ch[2].mean(0) for ch in chans], axis=-1)
     quant = np.stack([ch[3] for ch in chans], axis=-1)
+    floor = np.stack([ch[4] for ch in chans], axis=-1)
+    always_clipped = np.stack([~ch[2].any(0) for ch in chans], axis=-1)
     s = _pooled_slope(m_rgb, mean, block)
 
     def stats(g: np.ndarray, xs: np.ndarray) -> tuple:
@@ -490,8 +494,7 @@ def null_model(replicates: np.ndarray, centre: np.ndarray, centre_var: np.ndarra
     del chans
     per.append(stats(gy, xsy))
     g_mean, var_sub, third, var_cal = (np.stack(col, axis=-1) for col in zip(*per, strict=True))
-    if encoding == "png":
-        var_sub = _clip_floor(var_sub, mean, x_var, always_clipped, w)
+    var_sub = _clip_floor(var_sub, floor, always_clipped, w)
     expected = g_mean + with_luminance(s * (centre - mean))
     quant4 = np.concatenate([quant, (quant @ (w * w))[..., None]], axis=-1)
     terms = [VarianceTerm(var_sub, float(k - 1)),
