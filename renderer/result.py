@@ -17,9 +17,11 @@ import numpy as np
 
 # The extra image of our renders with each pixel's Σ Y² and Σ Y³ over its samples' Rec. 709
 # luminance Y (H,W,2): how skewed a pixel's noise is, which decides whether a normal-theory
-# test of a block mean is valid (harness.compare.block_skewness).  Mitsuba's references do
-# not carry it.
+# test of a block mean is valid (harness.compare.block_skewness).  Mitsuba's moment
+# integrators record it too (harness.mitsuba.reference).
 LUMINANCE_MOMENTS = "luminance_moments"
+# Rec. 709 luminance weights (harness.compare.LUMINANCE_WEIGHTS, colour-science's BT.709).
+_Y = np.array([0.2126, 0.7152, 0.0722])
 
 
 @dataclass
@@ -62,6 +64,20 @@ class RenderResult:
         """Variance of the pixel mean: sample variance / n."""
         return self.sample_variance / np.maximum(self.count, 1)[..., None]
 
+    def luminance_k3(self) -> np.ndarray | None:
+        """Per pixel (H,W), the unbiased third cumulant of one sample's luminance,
+        k3 = n²/((n−1)(n−2))·μ̂3 from LUMINANCE_MOMENTS (0 below 3 samples); None when
+        this render has none."""
+        moments = self.extra.get(LUMINANCE_MOMENTS)
+        if moments is None:
+            return None
+        n = self.count.astype(np.float64)
+        nn = np.maximum(n, 1)
+        m1 = (self.sum @ _Y) / nn
+        m2, m3 = moments[..., 0] / nn, moments[..., 1] / nn
+        mu3 = m3 - 3.0 * m1 * m2 + 2.0 * m1**3
+        return np.where(n >= 3, n * n / np.maximum((n - 1) * (n - 2), 1) * mu3, 0.0)
+
     def scaled(self, factor: float | np.ndarray) -> RenderResult:
         """Every sample multiplied by factor (a number, or one per pixel (H,W)), with the
         luminance moments scaled too: a render with a known bias, recorded exactly as a
@@ -86,7 +102,10 @@ class RenderResult:
         """Difference of two independent renders (a bounce-k-only reference as
         L(≤k) − L(≤k−1)).  Means subtract, variances of the means add; the returned
         moments are synthetic ones at the smaller count that reproduce exactly that mean
-        and that variance of the mean."""
+        and that variance of the mean.  Where both carry LUMINANCE_MOMENTS, so does the
+        difference, synthetic too: the third cumulants of the two means subtract
+        (k3/n² each), so a bounce-only reference keeps its share of a block's skewness
+        (harness.compare.block_skewness reads it back exactly)."""
         n = np.minimum(self.count, other.count)
         mean = self.mean - other.mean
         var_mean = self.mean_variance + other.mean_variance
@@ -95,4 +114,23 @@ class RenderResult:
         # sample variance s² = var_mean·n  →  sum_sq = s²(n−1) + n·mean²
         sum_sq = var_mean * nn * np.maximum(nn - 1, 1) + nn * mean * mean
         stats = {"seconds": self.stats.get("seconds", 0.0) + other.stats.get("seconds", 0.0)}
-        return RenderResult(s, sum_sq, n.astype(np.int64), stats)
+        extra = {}
+        if LUMINANCE_MOMENTS in self.extra and LUMINANCE_MOMENTS in other.extra:
+            extra[LUMINANCE_MOMENTS] = _moments_of_difference(self, other, n)
+        return RenderResult(s, sum_sq, n.astype(np.int64), stats, extra)
+
+
+def _moments_of_difference(a: RenderResult, b: RenderResult, n: np.ndarray) -> np.ndarray:
+    """Synthetic Σ Y², Σ Y³ at count n for the difference a − b of two independent means:
+    its mean's third cumulant is k3_a/n_a² − k3_b/n_b², so one sample's is n² times that;
+    Σ Y² is chosen from the synthetic RGB variance (any value would do: only the third
+    central moment is read back) and Σ Y³ then reproduces that cumulant exactly."""
+    na, nb = (np.maximum(r.count, 1).astype(np.float64) for r in (a, b))
+    nf = n.astype(np.float64)
+    k3 = nf**2 * (a.luminance_k3() / na**2 - b.luminance_k3() / nb**2)
+    mu3 = k3 * np.maximum((nf - 1) * (nf - 2), 0) / np.maximum(nf, 1) ** 2
+    m1 = (a.mean - b.mean) @ _Y
+    var = (np.sqrt((a.mean_variance + b.mean_variance) * nf[..., None]) @ _Y) ** 2
+    m2 = var + m1 * m1
+    m3 = mu3 + 3.0 * m1 * m2 - 2.0 * m1**3
+    return np.stack([m2 * nf, m3 * nf], axis=-1)

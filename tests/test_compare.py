@@ -18,7 +18,7 @@ from harness.stats import (
     skew_corrected_pvalue,
     t_pvalue,
 )
-from renderer.result import RenderResult
+from renderer.result import LUMINANCE_MOMENTS, RenderResult
 
 ALBEDO = np.array([0.9, 0.6, 0.3])
 
@@ -343,7 +343,7 @@ def from_samples(s: np.ndarray) -> RenderResult:
     y = compare.luminance(s)
     moments = np.stack([(y**2).sum(axis=2), (y**3).sum(axis=2)], axis=-1)
     return RenderResult(s.sum(axis=2), (s * s).sum(axis=2), np.full(s.shape[:2], s.shape[2]),
-                        extra={compare.LUMINANCE_MOMENTS: moments})
+                        extra={LUMINANCE_MOMENTS: moments})
 
 
 def heavy(mu: np.ndarray, spp: int, seed: int, p: float = 2e-3) -> RenderResult:
@@ -367,6 +367,28 @@ def test_block_skewness_matches_the_sample_theory():
     x = np.random.default_rng(3).exponential(1.0, (16, 16, 64))
     cmp = compare.compare(from_samples(x[..., None] * ALBEDO), exact_constant(ALBEDO), block=8)
     np.testing.assert_allclose(cmp.skewness, 2 / np.sqrt(64 * 64), rtol=0.3)
+
+
+def test_a_difference_of_renders_keeps_its_third_cumulant():
+    """A bounce-only reference is L(≤k) − L(≤k−1) (RenderResult.minus): its mean's third
+    cumulant is the two means' difference (k3/n² each), and the block skewness that the
+    test sees with it as the reference is the test's share minus that."""
+    rng = np.random.default_rng(5)
+    a = from_samples(rng.exponential(1.0, (16, 16, 96))[..., None] * ALBEDO)
+    b = from_samples(rng.exponential(0.3, (16, 16, 64))[..., None] * ALBEDO)
+    d = a.minus(b)
+    np.testing.assert_allclose(d.mean, a.mean - b.mean)
+    np.testing.assert_allclose(d.mean_variance, a.mean_variance + b.mean_variance)
+    np.testing.assert_allclose(compare.sample_k3(d) / 64**2,
+                               compare.sample_k3(a) / 96**2 - compare.sample_k3(b) / 64**2,
+                               rtol=1e-9, atol=1e-12)
+    test = from_samples(rng.exponential(1.0, (16, 16, 32))[..., None] * ALBEDO)
+    cmp = compare.compare(test, d, block=8, measure=False)
+    share = compare.sample_k3(test) / 32**2 - compare.sample_k3(d) / 64**2
+    third = block_sum(share, 8, cmp.welch.mask)
+    np.testing.assert_allclose(cmp.skewness, third / cmp.welch.var_sum**1.5, rtol=1e-9)
+    assert compare.sample_k3(a.minus(constant(ALBEDO))) is None   # no moments: none made up
+    np.testing.assert_allclose(compare.LUMINANCE_WEIGHTS @ np.eye(3), [0.2126, 0.7152, 0.0722])
 
 
 @pytest.mark.parametrize("n", [100, 400])

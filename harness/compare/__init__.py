@@ -45,7 +45,7 @@ from harness.plan import CONFIRM_FACTOR
 from harness.stats import BlockTest, VarianceTerm, block_sum, block_test
 from renderer.fsutil import atomic_path
 from renderer.imageio import tonemap_cs184
-from renderer.result import LUMINANCE_MOMENTS, RenderResult
+from renderer.result import RenderResult
 
 _KR, _KB = colour.WEIGHTS_YCBCR["ITU-R BT.709"]
 LUMINANCE_WEIGHTS = np.array([_KR, 1.0 - _KR - _KB, _KB])
@@ -136,19 +136,10 @@ def stopped_difference(a: RenderResult, b: RenderResult, channels: str = "lumina
 
 
 def sample_k3(result: RenderResult) -> np.ndarray | None:
-    """Per pixel (H,W), the unbiased third cumulant of one sample's luminance,
-    k3 = n²/((n−1)(n−2))·μ̂3 from the render's LUMINANCE_MOMENTS (Σ Y², Σ Y³; 0 below 3
-    samples); None when the render has none (another tool's render, or a reference that is
-    the difference of two: RenderResult.minus carries second moments only)."""
-    moments = result.extra.get(LUMINANCE_MOMENTS)
-    if moments is None:
-        return None
-    n = result.count.astype(np.float64)
-    nn = np.maximum(n, 1)
-    m1 = luminance(result.sum) / nn
-    m2, m3 = moments[..., 0] / nn, moments[..., 1] / nn
-    mu3 = m3 - 3.0 * m1 * m2 + 2.0 * m1**3
-    return np.where(n >= 3, n * n / np.maximum((n - 1) * (n - 2), 1) * mu3, 0.0)
+    """Per pixel (H,W), the unbiased third cumulant of one sample's luminance
+    (RenderResult.luminance_k3, whose weights are LUMINANCE_WEIGHTS); None when the render
+    has no luminance moments (another tool's render)."""
+    return result.luminance_k3()
 
 
 def block_skewness(test: RenderResult, welch: BlockTest, stopped: bool = False,

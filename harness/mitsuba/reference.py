@@ -22,7 +22,7 @@ the gates check the physical part against `path` (tests/test_gates.py).
 
 The moments are each RGB channel's second and the luminance's second and third (the
 reference's share of a block's skewness, harness.compare.block_skewness); a difference of
-two renders keeps only the second (RenderResult.minus), so its skewness is left out.
+two renders (RenderResult.minus) carries synthetic ones with the difference's third cumulant.
 
 Large spp are rendered in chunks of at most CHUNK_LANES samples (bounded memory, progress);
 chunk c uses its own seed, and the moments combine as spp-weighted means, exact because
