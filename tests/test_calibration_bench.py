@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 from scipy import stats
 
@@ -63,7 +64,10 @@ def test_the_benchmark_measures_rates_bounds_and_power(result):
         assert fa["biased"] == fa["too_dark"] + fa["too_bright"]
         assert len(fa["where"]) == fa["biased"]
         assert fa["upper_95"] == pytest.approx(cal.upper_bound(fa["biased"], TINY.trials))
-    assert sum(c["block_p_histogram"]) > 0
+    first, *later = c["stages"]
+    assert first["trials"] == TINY.trials and sum(first["histogram"]) == first["blocks"] > 0
+    assert [st["stage"] for st in c["stages"]] == list(range(cal.CONFIRM_STAGES + 1))
+    assert all(st["trials"] <= TINY.trials for st in later)
     assert c["power"]["0.01"]["trials"] == TINY.power_trials
     assert c["power"]["0.01"]["rates"]["0.1"] == 1.0   # 10% darker: always found
     last = c["power"]["0.01"]["last_stage"]["0.1"]  # 10% darker reaches the last stage in
@@ -84,6 +88,24 @@ def test_the_trials_resume_from_their_cache(result):
     for t in trials:   # the deciding stage's most significant block, for the sign split
         assert t["sign"] in ("dark", "bright") and len(t["worst_block"]) == 2
         assert (t["worst_t"] < 0) == (t["sign"] == "dark")
+
+
+def test_each_stage_counts_the_p_values_of_the_trials_that_reached_it():
+    """Stage k's QQ tail is over every trial that rendered stage k; the last stage's over
+    the blocks the skewness rule trusts only (where a rejection is `biased`), and a tail
+    heavier than uniform shows as points below the band."""
+    low = [1e-6] * 12
+    def trial(*stages):
+        return {"block_p": [{"p": st, "trusted": [True] * (len(st) - 1) + [False]}
+                            for st in stages]}
+    trials = [trial([0.5, 0.2], [0.3, 1e-9]), trial([0.9, 0.1]), trial(low, low, low)]
+    first, second, last = (cal.stage_summary(trials, k) for k in range(3))
+    assert (first["trials"], first["blocks"]) == (3, 16)
+    assert (second["trials"], second["blocks"]) == (2, 14)
+    assert (last["trials"], last["blocks"]) == (1, 11) and last["trusted_only"]
+    assert last["below_band"] > 0 and first["below_band"] > 0
+    flat = cal.stage_summary([trial(list(np.linspace(0.001, 1, 400)))], 0)
+    assert flat["below_band"] == 0
 
 
 def test_the_procedure_confirms_skewed_stages_and_the_last_one_decides(monkeypatch):

@@ -9,9 +9,9 @@ uses them), and prints and writes (`calibration.json`) for each planned config:
   Mitsuba references, one per stage (`stage_reference`): the rate of `biased` at α = 0.01,
   1e-3 and 1e-4 with its one-sided 95% Clopper–Pearson upper bound, split by sign (too
   dark / too bright, in the deciding stage's most significant block), the `cannot tell`
-  rate, and the first stage's block p-values (their histogram and the lower tail of their
-  QQ plot, with its 95% band), so the report can show whether the test is valid below the
-  levels a few hundred trials resolve.
+  rate, and per stage the block p-values of the trials that rendered it (their histogram
+  and the lower tail of their QQ plot, with its 95% band: `stage_pvalues`), so the report
+  can show whether the test is valid below the levels a few hundred trials resolve.
 - **Gate power.**  The first `power_trials` of the same renders with a transport-only bias:
   every pixel that does not see an emitter scaled by 1 − b (emission itself is never
   scaled: no real bug scales the light) for b in BIASES, judged the same way: the rate of
@@ -34,8 +34,9 @@ uses them), and prints and writes (`calibration.json`) for each planned config:
   submissions per calibration): the grader's power where homework is graded.  The
   scene's light is clipped in every PNG, so the near-clip case is in all of them.
 
-`--quick` keeps to a few configs and trials and finishes in minutes on 2 cores with coarse
-figures; the full run takes hours and resumes from its cache (`.cache/bench-calibration`,
+`--quick` keeps to a few configs (QUICK_CONFIGS: one of each kind of estimator) and trials
+and finishes in minutes on 2 cores with coarse figures; the full run takes hours and
+resumes from its cache (`.cache/bench-calibration`,
 one JSON file per config, keyed by the scene's content, the config, the preset and the
 renderer's source).
 """
@@ -76,9 +77,10 @@ from renderer.imageio import encode_cs184
 from renderer.result import RenderResult
 from scenes.make_scenes import bundled_scenes, course_scenes_dir
 
-FORMAT = 4  # 2: verdicts may be "pending" (the last stage left to power_rate), "reached";
+FORMAT = 5  # 2: verdicts may be "pending" (the last stage left to power_rate), "reached";
 #            3: a reference per stage, skew-corrected p-values, skewed stages confirmed;
 #            4: the references' own skewness in the correction (their third moments)
+#            5: block p-values of every stage rendered, with the skewness rule's trust
 TRIAL_SEED = 7_000_000     # trial i renders under seed TRIAL_SEED + i
 GRADER_SEED = 0x7A11_0000  # grader calibration c uses replicate seeds from GRADER_SEED + 64·c
 ALPHAS = (1e-2, 1e-3, 1e-4)
@@ -94,7 +96,8 @@ COURSE_VIEW = "-s 64 -l 4 -m 5 -r 480 360"
 @dataclass(frozen=True)
 class Size:
     """How much a run measures: trials per config, of those how many carry the power
-    series, which configs (None: all planned), grader calibrations × submissions each,
+    series, which configs (planned names, or SCENE/NAME for one scene's; None: all
+    planned), grader calibrations × submissions each,
     and power_last: per bias, how many power trials that reach the last stage (at α = 0.01)
     render it (the rest are estimated from them: `power_rate`)."""
 
@@ -106,8 +109,17 @@ class Size:
     power_last: int
 
 
+# What --quick measures: light sampling, hemisphere sampling (the two share a reference on
+# a scene with only area lights) and the glossy heavy tail, the one config whose last stage
+# every run reaches.  Every config that a power series takes to the last stage renders a
+# Mitsuba reference of REFERENCE_BOOST × CONFIRM_FACTOR² × the spp (262,144 at the gates'
+# preset: 85–330 CPU s each on this 2-core machine, docs/measurements.md), so the bundled
+# scenes' other 11 configs and the bunny's 3, which a quick run covered before the
+# references per stage, would take it past its 10 minutes; the full run keeps them.
+QUICK_CONFIGS = ("cornell_spheres/direct_light", "cornell_spheres/direct_hemisphere",
+                 "CBspheres_microfacet_al_ag/depth_2")
 SIZES = {
-    "quick": Size(40, 8, ("direct_light", "direct_hemisphere", "depth_2"), 8, 6, 3),
+    "quick": Size(40, 8, QUICK_CONFIGS, 8, 6, 3),
     "full": Size(200, 50, None, 8, 25, 50),
 }
 
@@ -215,13 +227,33 @@ def gate_trials(run: SceneRun, config: Config, preset: Preset, size: Size, *,
             "reached": {f"{b:g}": {f"{a:g}": len(c) > CONFIRM_STAGES
                                    and procedure(c[:CONFIRM_STAGES], a) == "pending"
                                    for a in ALPHAS} for b, c in chains.items()}}
-        wt = chains[0.0][0].welch
-        trial["block_p"] = [float(p) for p in wt.p[wt.tested]]
+        trial["block_p"] = [stage_pvalues(c) for c in chains[0.0]]
         trial.update(deciding_block(chains[0.0][-1]))
         trial["stages"] = max(len(c) for c in chains.values())
         done.append(trial)
         write_text(path, jsonio.dumps(done, indent=None))
     return done
+
+
+def stage_pvalues(stage: Comparison) -> dict:
+    """One stage's block p-values (skew-corrected, before the family correction) and
+    whether the skewness rule trusts each block (a last-stage rejection counts as `biased`
+    only in a trusted one, `rejected_validly`).
+
+    Why per stage: the procedure says `biased` only where every stage rejects, so its
+    false-alarm rate is at most any one stage's (`procedure`), and it is valid if one stage
+    is.  On a heavy-tailed config the first stage is not (at 64 spp a block that has not
+    drawn its rare bright paths is too dark, and its own sample cannot show the skewness
+    it lacks), so the QQ plot that vouches for the procedure below the levels the trials
+    resolve is the last stage's.  Each stage renders under its own seeds against its own
+    fixed reference, so the trials that reached a stage are, for that stage's p-values, a
+    sample of the null like any other: which trials get there depends only on earlier
+    stages."""
+    wt = stage.welch
+    tested = wt.tested if wt.tested.ndim == 2 else wt.tested.any(axis=-1)
+    p = wt.p if wt.p.ndim == 2 else wt.p.min(axis=-1)
+    return {"p": [float(v) for v in p[tested]],
+            "trusted": [bool(v) for v in ~stage.skewed_blocks[tested]]}
 
 
 def deciding_block(stage: Comparison) -> dict:
@@ -277,9 +309,7 @@ def summarize_gate(trials: list[dict]) -> dict:
             "where": [{key: t[key] for key in ("seed", "worst_block", "worst_t",
                                                "worst_skewness")}
                       for v, t in zip(verdicts, trials, strict=True) if v == "biased"]}
-    p = np.sort(np.concatenate([t["block_p"] for t in trials])) if n else np.zeros(0)
-    out["block_p_histogram"] = np.histogram(p, bins=10, range=(0, 1))[0].tolist()
-    out["qq"] = qq_tail(p)
+    out["stages"] = [stage_summary(trials, k) for k in range(CONFIRM_STAGES + 1)]
     powered = [t for t in trials if len(t["verdicts"]) > 1]
     for a in ALPHAS:
         est = {f"{b:g}": power_rate(powered, f"{b:g}", f"{a:g}") if powered else (None, {})
@@ -290,6 +320,24 @@ def summarize_gate(trials: list[dict]) -> dict:
                                   "bias_50": detected_at(rates, 0.5),
                                   "bias_90": detected_at(rates, 0.9)}
     return out
+
+
+def stage_summary(trials: list[dict], k: int) -> dict:
+    """Stage k's block p-values over the trials that rendered it: how many trials and
+    blocks, their histogram and QQ tail, and how many of its QQ points lie below the band
+    (a lower tail heavier than uniform: the stage is not valid there).  The last stage
+    counts the blocks the skewness rule trusts (where its rejections are `biased`); the
+    earlier ones every block (any rejection there takes a trial on)."""
+    last = k == CONFIRM_STAGES
+    stages = [t["block_p"][k] for t in trials if len(t["block_p"]) > k]
+    p = np.sort(np.array([v for st in stages for v, ok in zip(st["p"], st["trusted"],
+                                                              strict=True) if ok or not last]))
+    qq = qq_tail(p)
+    return {"stage": k, "trials": len(stages), "blocks": len(p), "trusted_only": last,
+            "histogram": np.histogram(p, bins=10, range=(0, 1))[0].tolist(),
+            "below_band": int(sum(o < lo for o, lo in zip(qq["observed"], qq["low"],
+                                                          strict=True))),
+            "qq": qq}
 
 
 def qq_tail(p: np.ndarray, points: int = 40) -> dict:
@@ -363,6 +411,17 @@ def scene_paths(glossy: bool = True) -> list[Path]:
                     if glossy else [])
 
 
+def selected(size: Size, scene: str, config: str | None = None) -> bool:
+    """Whether `size` measures this scene's config (config None: any config of it)."""
+    if size.configs is None:
+        return True
+    for entry in size.configs:
+        on, _, name = entry.rpartition("/")
+        if on in ("", scene) and config in (None, name):
+            return True
+    return False
+
+
 def run_bench(size: Size, preset: Preset, *, ref_cache: Path = caches.REFERENCE,
               scenes: list[Path] | None = None, grader: bool = True,
               trial_seed: int = TRIAL_SEED) -> dict:
@@ -370,9 +429,11 @@ def run_bench(size: Size, preset: Preset, *, ref_cache: Path = caches.REFERENCE,
     result = {"preset": preset.name, "alphas": list(ALPHAS), "biases": list(BIASES),
               "trial_seed": trial_seed, "confirm_factor": CONFIRM_FACTOR, "configs": []}
     for path in scenes or scene_paths():
+        if not selected(size, path.stem):
+            continue
         run = SceneRun.load(path, view=preset.view)
         for planned in run.plan(preset).configs:
-            if size.configs is not None and planned.name not in size.configs:
+            if not selected(size, run.name, planned.name):
                 continue
             t = time.perf_counter()
             trials = gate_trials(run, planned.config, preset, size, ref_cache=ref_cache,
@@ -422,7 +483,8 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--trials", type=limits.flag("--trials"),
                     help="trials per config (default: 40 with --quick, else 200)")
     ap.add_argument("--configs", nargs="+", metavar="NAME",
-                    help="planned configs to measure (default: 3 with --quick, else all)")
+                    help="planned configs to measure, NAME on every scene or SCENE/NAME "
+                         "(default: QUICK_CONFIGS with --quick, else all)")
     ap.add_argument("--trial-seed", type=limits.flag("--seed"), default=TRIAL_SEED,
                     help="trial i renders under this seed + i (default: %(default)s); "
                          "another range gives fresh seeds, which nothing was tuned on")
@@ -445,6 +507,8 @@ def main(argv: list[str]) -> int:
                        power_last=min(size.power_last, args.trials))
     if args.configs:
         size = replace(size, configs=tuple(args.configs))
+    elif args.scenes and size.configs is not None:   # the quick configs on these scenes
+        size = replace(size, configs=tuple(c.rpartition("/")[2] for c in size.configs))
     t0 = time.perf_counter()
     if args.course_power:
         run = SceneRun.load(course_scenes_dir() / "sky" / "CBspheres_lambertian.dae")

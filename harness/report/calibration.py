@@ -27,25 +27,29 @@ def _rate(v: dict, n: int) -> str:
 
 
 def _qq_plot(path: Path, configs: list[dict]) -> None:
-    """Observed against expected block p-values on log axes, one line per config, with
-    the widest pointwise 95% band among them: a valid test stays inside its band."""
+    """Observed against expected block p-values on log axes: per config its first stage
+    (solid, every trial) and its last (dashed, the trials that reached it, the blocks the
+    skewness rule trusts), with the widest pointwise 95% band among them.  The procedure
+    is valid where one of its stages is (harness.bench.calibration.stage_pvalues): a
+    heavy-tailed config's first stage falls below its band, its last must not."""
     fig = Figure(figsize=(6.4, 4.6), dpi=100, layout="constrained")
     FigureCanvasAgg(fig)
     ax = fig.add_subplot(1, 1, 1)
-    band = max((c["qq"] for c in configs if c["qq"]["expected"]),
-               key=lambda q: len(q["expected"]), default=None)
+    lines = [(c, st) for c in configs for st in (c["stages"][0], c["stages"][-1])
+             if st["qq"]["expected"]]
+    band = max((st["qq"] for _, st in lines), key=lambda q: len(q["expected"]), default=None)
     if band:
         ax.fill_between(band["expected"], band["low"], band["high"], color="0.85",
                         label="95% band (uniform p)")
-    for c in configs:
-        q = c["qq"]
-        if q["expected"]:
-            ax.plot(q["expected"], np.maximum(q["observed"], 1e-12), lw=1.0, alpha=0.8,
-                    label=f"{c['scene']} · {c['config']}")
-    lo = min((q for c in configs for q in c["qq"]["expected"]), default=1e-4)
+    for c, st in lines:
+        q = st["qq"]
+        ax.plot(q["expected"], np.maximum(q["observed"], 1e-12), lw=1.0, alpha=0.8,
+                ls="--" if st["stage"] else "-",
+                label=f"{c['scene']} · {c['config']} · stage {st['stage'] + 1}")
+    lo = min((q for _, st in lines for q in st["qq"]["expected"]), default=1e-4)
     ax.plot([lo, 1], [lo, 1], color="black", lw=0.8)
     ax.set(xscale="log", yscale="log", xlabel="expected p (uniform order statistic)",
-           ylabel="observed block p", title="Block p-values of correct renders")
+           ylabel="observed block p", title="Block p-values of correct renders, by stage")
     ax.legend(fontsize=6.5, ncol=2, loc="upper left")
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="svg", metadata={"Date": None})
