@@ -113,9 +113,10 @@ class Size:
 # a scene with only area lights) and the glossy heavy tail, the one config whose last stage
 # every run reaches.  Every config that a power series takes to the last stage renders a
 # Mitsuba reference of REFERENCE_BOOST × CONFIRM_FACTOR² × the spp (262,144 at the gates'
-# preset: 85–330 CPU s each on this 2-core machine, docs/measurements.md), so the bundled
-# scenes' other 11 configs and the bunny's 3, which a quick run covered before the
-# references per stage, would take it past its 10 minutes; the full run keeps them.
+# preset: 60–454 CPU s each on this 2-core machine, docs/measurements.md), so the 17 other
+# configs a quick run covered before the references per stage (the bundled scenes' other
+# 12, the glossy spheres' other 2, the bunny's 3) would take it far past its 10 minutes;
+# the full run keeps them.
 QUICK_CONFIGS = ("cornell_spheres/direct_light", "cornell_spheres/direct_hemisphere",
                  "CBspheres_microfacet_al_ag/depth_2")
 SIZES = {
