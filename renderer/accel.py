@@ -41,13 +41,16 @@ exactly the brute-force answer, bit for bit.
 
 from __future__ import annotations
 
+import functools
 import math
+from types import FunctionType
 from typing import NamedTuple
 
 import numpy as np
 from llvmlite import ir
 from numba import carray, njit, prange, types
 from numba.core import cgutils
+from numba.core.registry import CPUDispatcher
 from numba.extending import intrinsic
 
 from renderer.intersect import SPHERE_WIDTH, TRI_WIDTH, ray_sphere_at
@@ -60,6 +63,8 @@ RANK_BITS = WIDTH.bit_length() - 1  # bits of one child slot in node_order
 # traversal stack: ≤ WIDTH − 1 pending siblings per record level, + 8 spare
 STACK = (WIDTH - 1) * MAX_DEPTH + 8
 SAH_BINS = 32
+# scenes of at most this many primitives are built in the interpreter (`_interpreted`)
+INTERPRETED_MAX = 64
 # SAH cost of visiting a node, in units of one primitive test, for deciding whether a
 # node of at most max_leaf_size primitives is worth splitting (2 measured fastest of
 # 1, 2, 3, 4 on CBbunny and cornell_blob)
@@ -546,11 +551,23 @@ def _aligned(shape: tuple[int, ...], dtype) -> np.ndarray:
 
 
 def build_accel(scene: Scene, method: str = "sah", max_leaf_size: int = 4) -> Accel:
-    """Build the BVH of all of `scene`'s triangles and spheres."""
+    """Build the BVH of all of `scene`'s triangles and spheres.
+
+    A scene of at most INTERPRETED_MAX primitives (a Cornell box with a few spheres) is
+    built by the build's own Python source run by the interpreter (`_interpreted`),
+    unless this process already has the compiled build (then it is faster); a larger
+    one by numba.  The two make the same arrays, byte for byte."""
     if method not in METHODS:
         raise ValueError(f"unknown BVH method {method!r}; choose one of {sorted(METHODS)}")
     if max_leaf_size < 1:
         raise ValueError(f"max_leaf_size must be >= 1, got {max_leaf_size}")
+    small = scene.n_triangles + scene.n_spheres <= INTERPRETED_MAX and not _pack.signatures
+    assemble = _interpreted()["_assemble"] if small else _assemble
+    return assemble(scene, METHODS[method], int(max_leaf_size))
+
+
+def _assemble(scene: Scene, method: int, max_leaf: int) -> Accel:
+    """`build_accel` after its checks: method is a METHODS code."""
     tv = np.ascontiguousarray(scene.tri_vertices, np.float64)
     n_tri = scene.n_triangles
     r = scene.sphere_radius[:, None]
@@ -559,7 +576,7 @@ def build_accel(scene: Scene, method: str = "sah", max_leaf_size: int = 4) -> Ac
     np.concatenate([tv.min(axis=1), scene.sphere_center - r], out=lo)
     np.concatenate([tv.max(axis=1), scene.sphere_center + r], out=hi)
     np.multiply(0.5, lo + hi, out=c)
-    order, bounds, child, count, depth = _build(prims, METHODS[method], int(max_leaf_size))
+    order, bounds, child, count, depth = _build(prims, method, max_leaf)
     del prims, lo, hi, c  # (P, P_COLS): free before the packets are made
     box = _aligned((max(bounds.shape[0] // 2, 1), 8, WIDTH), np.float32)  # 32·WIDTH bytes
     link = box.view(np.int32)
@@ -589,6 +606,26 @@ def build_accel(scene: Scene, method: str = "sah", max_leaf_size: int = 4) -> Ac
         n_nodes=n_nodes,
         depth=int(depth),
     )
+
+
+@functools.cache
+def _interpreted() -> dict:
+    """This module's namespace with every numba function in it (and `_assemble`) replaced
+    by its Python source, bound to that namespace, so that calls among them stay in the
+    interpreter.
+
+    Why: compiling the build's functions is about 9 CPU s of a cold start, and a small
+    scene's build takes the interpreter about a millisecond a primitive (CBgems' 250
+    triangles: 0.25 s); the operations are the same IEEE float64 and float32 ones, so the
+    arrays are the same (tests/test_bvh.py compares them)."""
+    namespace = dict(globals())
+    for name, value in globals().items():
+        if isinstance(value, CPUDispatcher):
+            value = value.py_func
+        elif name != "_assemble":
+            continue
+        namespace[name] = FunctionType(value.__code__, namespace, name, value.__defaults__)
+    return namespace
 
 
 # ------------------------------------------------------------------------- traversal

@@ -8,13 +8,18 @@ a primitive, or an order-dependent tie would all show up as a mismatch.
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 from conftest import cs184_scene
 from numba import njit, prange
 
+from renderer import accel
 from renderer.accel import (
+    INTERPRETED_MAX,
     MAX_DEPTH,
+    METHODS,
     any_hit,
     any_hit4,
     build_accel,
@@ -173,6 +178,25 @@ def test_degenerate_primitives():
     two = _scene(np.array([[[0.0, 0.25, 0.25], [0.25, 0.25, 0.25], [0.25, 0.25, 0.25]],
                            [[0.25, 0.25, 0.25]] * 3]))
     build_accel(two, "sah", 2)  # a node box that is a line: the SAH leaf test has no area
+
+
+def test_interpreted_build_is_the_compiled_one():
+    """Small scenes are built by the build's Python source in the interpreter
+    (accel._interpreted): it must make the compiled build's arrays, byte for byte, for
+    every split rule, including the inputs where the rules fall back to halving."""
+    rng = np.random.default_rng(5)
+    flat = rng.random((12, 3, 3))
+    flat[:, :, 1] = 0.25  # boxes without volume
+    scenes = [coincident_centroids(), soup(INTERPRETED_MAX - 4, 4, seed=6), _scene(flat),
+              _scene(centers=np.array([[0.3, -0.2, 0.1]]), radii=np.array([0.4])), _scene()]
+    for scene, (method, leaf) in itertools.product(scenes, TREES + [("none", 4), ("sah", 2)]):
+        want = accel._assemble(scene, METHODS[method], leaf)
+        got = accel._interpreted()["_assemble"](scene, METHODS[method], leaf)
+        for name, w, g in zip(want._fields, want, got, strict=True):
+            if isinstance(w, np.ndarray):
+                assert g.dtype == w.dtype and g.tobytes() == w.tobytes(), (method, leaf, name)
+            else:
+                assert g == w, (method, leaf, name)
 
 
 def test_identical_triangles_tie_to_smallest_id():
