@@ -234,7 +234,7 @@ class Preset:
     seeds 0–3); `full`, with 4× the samples per pixel, passes at 40 and fails at 16 and 24
     (seeds 0–2), and its reference has 8× its spp.  With these blocks no planned config
     falsely rejects in 111 × 7 `ci` (seeds 0–6), 111 × 4 `quick` and 108 × 4 `tiny` runs
-    (seeds 0–3)."""
+    (seeds 0–3; `quick` was 96×72 then, and at its 128×96 one run, seed 0, has passed)."""
 
     name: str
     width: int
@@ -258,7 +258,7 @@ def _preset(name: str, width: int, height: int, spp: int) -> Preset:
 PRESETS = {
     "ci": _preset("ci", 48, 36, 64),
     "tiny": _preset("tiny", 32, 24, 16),  # report tests
-    "quick": _preset("quick", 96, 72, 64),
+    "quick": _preset("quick", 128, 96, 64),
     "full": Preset("full", 480, 360, 256, reference_spp(256, 8 * 256), block=40),
 }
 

@@ -131,7 +131,7 @@ def _emitters_in_view(scene: Scene, config: Config, camera: Camera) -> bool:
     view.  The binary's -r narrows the view about its centre, so a small view can leave
     the ceiling light out (the quick mistakes bench's -r 120 90 of the Cornell scenes),
     and then a mistake in what the camera ray sees of an emitter changes no pixel; the
-    presets' view (480×360's field of view at 96×72) keeps it in."""
+    presets' view (480×360's field of view at 128×96) keeps it in."""
     polygons = []
     lights = scene.lights
     for i in np.flatnonzero(lights.kind == LIGHT_AREA):

@@ -131,7 +131,7 @@ def test_no_zero_bounce_is_judged_through_the_camera_in_use(box):
 @pytest.mark.parametrize("preset", ["tiny", "quick"])
 def test_report_lists_no_zero_bounce_where_its_view_shows_the_light(box, preset):
     """The report's Known mistakes (harness.report.mistakes.applicable) at the tiny and
-    quick presets: their 32×24 and 96×72 renders keep the 480×360 field of view, which
+    quick presets: their 32×24 and 128×96 renders keep the 480×360 field of view, which
     shows cornell_spheres' ceiling light, so no_zero_bounce is listed; the binary's camera
     for that -r alone would have left it out."""
     from harness.plan import PRESETS
