@@ -1,6 +1,7 @@
 """Bounding volume hierarchy over triangles and spheres, as flat arrays for numba.
 
-Build (`build_accel`) runs in numba over per-primitive boxes; three split rules:
+Build (`build_accel`) runs in numba over per-primitive boxes (in the interpreter for a
+scene of a few dozen primitives: `_interpreted`); three split rules:
 
 - "sah": binned surface-area heuristic (Wald, "On fast construction of SAH-based bounding
   volume hierarchies", 2007), the default;
