@@ -367,9 +367,13 @@ def detected_at(rates: dict[str, float | None], level: float) -> float | None:
     return pts[0][0] if pts and pts[0][1] >= level else None
 
 
-def grader_trials(run: SceneRun, config: Config, size: Size, *, ref_cache: Path) -> dict:
+def grader_trials(run: SceneRun, config: Config, size: Size, *, ref_cache: Path,
+                  trial_seed: int = TRIAL_SEED) -> dict:
     """Correct and darker PNG submissions, each graded by `size.calibrations` independently
-    calibrated graders."""
+    calibrated graders.  Another `trial_seed` moves the submissions' seeds and the
+    calibrations' replicate seeds by as much, so a run on fresh trial seeds is fresh here
+    too."""
+    shift = trial_seed - TRIAL_SEED
     ref = render_reference(run, config, reference_spp(config.spp, grading=True),
                            cache_dir=ref_cache)
     keep = _sees_a_light(run, config, ref_cache)
@@ -383,10 +387,10 @@ def grader_trials(run: SceneRun, config: Config, size: Size, *, ref_cache: Path)
     for c in range(size.calibrations):
         cal = calibrate(run.scene, config, k=16, cache_dir=CACHE / "grader",
                         render_fn=lambda cfg: render_ours(run, cfg).mean,
-                        seed_base=GRADER_SEED + 64 * c)
+                        seed_base=GRADER_SEED + shift + 64 * c)
         grader = Grader(ref, cal, config=config)
         for s in range(size.submissions):
-            seed = TRIAL_SEED + 10_000 * (c + 1) + s
+            seed = trial_seed + 10_000 * (c + 1) + s
             mean = render_ours(run, config.with_(seed=seed)).mean
             noisy = render_ours(run, config.with_(seed=seed, spp=max(1, config.spp // 4))).mean
             for kind, (b, where) in kinds.items():
@@ -401,7 +405,7 @@ def grader_trials(run: SceneRun, config: Config, size: Size, *, ref_cache: Path)
     for v in counts.values():
         v["rate"] = v["biased"] / v["n"] if v["n"] else 0.0
         v["upper_95"] = upper_bound(v["biased"], v["n"])
-    return {"config": str(config), "calibrations": size.calibrations,
+    return {"config": str(config), "trial_seed": trial_seed, "calibrations": size.calibrations,
             "submissions_per_calibration": size.submissions, "alpha": 0.01, "kinds": counts}
 
 
@@ -448,7 +452,8 @@ def run_bench(size: Size, preset: Preset, *, ref_cache: Path = caches.REFERENCE,
         run = SceneRun.load(bundled_scenes()[0].parent / "cornell_spheres.dae",
                             view=preset.view)
         cfg = run.plan(preset).configs[1].config  # direct_light
-        result["grader"] = grader_trials(run, cfg, size, ref_cache=ref_cache)
+        result["grader"] = grader_trials(run, cfg, size, ref_cache=ref_cache,
+                                         trial_seed=trial_seed)
         print(_grader_lines(result["grader"]), flush=True)
     result["seconds"] = time.perf_counter() - t0
     return result
@@ -488,7 +493,8 @@ def main(argv: list[str]) -> int:
                          "(default: QUICK_CONFIGS with --quick, else all)")
     ap.add_argument("--trial-seed", type=limits.flag("--seed"), default=TRIAL_SEED,
                     help="trial i renders under this seed + i (default: %(default)s); "
-                         "another range gives fresh seeds, which nothing was tuned on")
+                         "another range gives fresh seeds, which nothing was tuned on, to "
+                         "the grader's submissions and calibrations too")
     ap.add_argument("--out", type=Path, default=SOURCE,
                     help="the JSON to write (default: %(default)s, which the report reads)")
     ap.add_argument("--no-grader", action="store_true", help="only the gates")
@@ -515,7 +521,7 @@ def main(argv: list[str]) -> int:
         run = SceneRun.load(course_scenes_dir() / "sky" / "CBspheres_lambertian.dae")
         power = grader_trials(run, Config.parse(COURSE_VIEW),
                               Size(0, 0, None, 2, args.course_power, 0),
-                              ref_cache=caches.REFERENCE)
+                              ref_cache=caches.REFERENCE, trial_seed=args.trial_seed)
         print(_grader_lines(power))
         result = {**previous, "course_power": {**power, "seconds": time.perf_counter() - t0}}
     else:
