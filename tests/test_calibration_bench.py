@@ -74,6 +74,7 @@ def test_the_benchmark_measures_rates_bounds_and_power(result):
     assert last["last_rendered"] >= TINY.power_last  # every trial: rendered or estimated
     assert last["last_rendered"] + last["last_pending"] == TINY.power_trials
     kinds = result["grader"]["kinds"]
+    assert result["grader"]["trial_seed"] == result["trial_seed"]  # its seeds move with it
     assert kinds["correct"]["n"] == TINY.calibrations * TINY.submissions
     assert kinds["global_0.05"]["biased"] == kinds["global_0.05"]["n"]
 
