@@ -119,9 +119,13 @@ class Size:
 # the full run keeps them.
 QUICK_CONFIGS = ("cornell_spheres/direct_light", "cornell_spheres/direct_hemisphere",
                  "CBspheres_microfacet_al_ag/depth_2")
+# The full run's power series renders the last stage for 10 trials per bias.  That stage,
+# at 256× the spp, made 93% of a config's samples when all 50 power trials rendered it
+# (50 × 256 of 50 × 256 + 50 × 16 + 200 × 1 stage-one spp), and each further trial only
+# narrows the rate `power_rate` estimates, unbiased either way.
 SIZES = {
     "quick": Size(40, 8, QUICK_CONFIGS, 8, 6, 3),
-    "full": Size(200, 50, None, 8, 25, 50),
+    "full": Size(200, 50, None, 8, 25, 10),
 }
 
 
