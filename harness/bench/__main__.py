@@ -11,6 +11,8 @@
     python -m harness.bench mistakes [--quick|--full|--tiny] does the grader name the
                                                            homework's known mistakes
                                                            (harness.bench.mistakes)
+    python -m harness.bench injected [--scenes …]          would the report see a known
+                                                           bias (harness.bench.injected)
     python -m harness.bench all                            bvh and render, with defaults
 """
 
@@ -18,11 +20,12 @@ from __future__ import annotations
 
 import sys
 
-from harness.bench import bvh, calibration, executor, mistakes, render
+from harness.bench import bvh, calibration, executor, injected, mistakes, render
 from renderer.cli import run_cli
 from renderer.errors import UserError
 
-USAGE = ("usage: python -m harness.bench {bvh,render,executor,calibration,mistakes,all} "
+USAGE = ("usage: python -m harness.bench "
+         "{bvh,render,executor,calibration,mistakes,injected,all} "
          "[ARGS...]  "
          "(-h after one for help)")
 
@@ -47,7 +50,8 @@ def _executor(argv: list[str]) -> int:
 
 
 COMMANDS = {"bvh": _bvh, "render": _render, "executor": _executor,
-            "calibration": calibration.main, "mistakes": mistakes.main, "all": _all}
+            "calibration": calibration.main, "mistakes": mistakes.main,
+            "injected": injected.main, "all": _all}
 
 
 def main(argv: list[str]) -> int:

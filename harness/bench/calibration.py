@@ -157,7 +157,7 @@ def transport_scaled(result: RenderResult, keep: np.ndarray, factor: float) -> R
     return result.scaled(np.where(keep, 1.0, factor))
 
 
-def _sees_a_light(run: SceneRun, config: Config, ref_cache: Path) -> np.ndarray:
+def sees_a_light(run: SceneRun, config: Config, ref_cache: Path) -> np.ndarray:
     """(H,W): the pixels whose zero-bounce image is not black, which a transport-only bias
     leaves alone."""
     seen = render_reference(run, config.with_(max_depth=0, adaptive_batch=0), 16,
@@ -207,7 +207,7 @@ def gate_trials(run: SceneRun, config: Config, preset: Preset, size: Size, *,
     if len(done) >= size.trials:
         return done[: size.trials]
     refs: list[RenderResult] = []
-    keep = _sees_a_light(run, config, ref_cache)
+    keep = sees_a_light(run, config, ref_cache)
     for i in range(len(done), size.trials):
         cfg = config.with_(seed=trial_seed + i)
         biases = (0.0, *BIASES) if i < size.power_trials else (0.0,)
@@ -380,7 +380,7 @@ def grader_trials(run: SceneRun, config: Config, size: Size, *, ref_cache: Path,
     shift = trial_seed - TRIAL_SEED
     ref = render_reference(run, config, reference_spp(config.spp, grading=True),
                            cache_dir=ref_cache)
-    keep = _sees_a_light(run, config, ref_cache)
+    keep = sees_a_light(run, config, ref_cache)
     h, w = config.height, config.width
     quadrant = np.zeros((h, w), bool)
     quadrant[h // 2:, : w // 2] = True

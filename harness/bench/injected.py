@@ -1,0 +1,183 @@
+"""`python -m harness.bench injected`: would the report have seen a real bias?
+
+A report in which no config is flagged means something only if the same procedure flags
+a renderer that is wrong.  This benchmark takes the report's own configs, caches and
+level (the preset's α split over all N planned configs of the given scenes, Šidák, as
+harness.report.generate splits it) and judges each chosen config twice with
+harness.pipeline.judge: our render as it is, and our render with a known transport-only
+bias injected (every pixel that does not see an emitter scaled by 1 − b, emission left
+alone: harness.bench.calibration.transport_scaled).  A correct renderer should come out
+`consistent` and then `biased`.
+
+The injected render of every stage is the correct one scaled, so after a report the first
+stage renders nothing; a rejection is confirmed at CONFIRM_FACTOR and CONFIRM_FACTOR² × the
+samples under fresh seeds, as in the report, and those renders are what this costs (about
+a minute of CPU a config at the quick preset).  They go through the report's caches, so
+an interrupted run picks up where it stopped.  A config that renders emission only
+(`-m 0`) has no transport to bias; it is left out, and the table says so.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+from harness import caches, jsonio
+from harness.bench.calibration import sees_a_light, transport_scaled
+from harness.compare import Comparison
+from harness.pipeline import SceneRun, judge, render_ours
+from harness.plan import PRESETS, Planned, Preset
+from harness.render_cache import RenderCache
+from harness.report.generate import resolve_scenes
+from renderer import limits
+from renderer.cli import ArgumentParser, run_cli
+from renderer.errors import UserError, printable
+from renderer.fsutil import write_text
+
+DEFAULT_BIAS = 0.03
+
+
+def default_json(root: Path = caches.ROOT) -> Path:
+    return caches.bench_dir(root) / "injected.json"
+
+
+def biasable(planned: Planned) -> bool:
+    """Whether a transport-only bias changes the config's image: not for emission only."""
+    return planned.config.max_depth > 0
+
+
+def chosen(runs: list[SceneRun], preset: Preset, names: list[str] | None,
+           per_scene: int | None, seed: int) -> list[tuple[SceneRun, Planned]]:
+    """The (scene, config) pairs to judge: every biasable planned config, or those named,
+    or `per_scene` of each scene's drawn at random (numpy's generator under `seed`, the
+    scenes in the order given)."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for run in runs:
+        configs = [p for p in run.plan(preset).configs
+                   if biasable(p) and (not names or p.name in names)]
+        if per_scene is not None and len(configs) > per_scene:
+            configs = [configs[i] for i in sorted(rng.choice(len(configs), per_scene,
+                                                             replace=False))]
+        out += [(run, p) for p in configs]
+    return out
+
+
+def _stages(cmp: Comparison) -> list[Comparison]:
+    chain = [cmp]
+    while chain[-1].confirmation is not None:
+        chain.append(chain[-1].confirmation)
+    return chain
+
+
+def outcome(cmp: Comparison) -> dict:
+    """A judged config as the table shows it: the verdict, the stages it took, and the
+    deciding stage's whole-image relative bias and smallest adjusted p."""
+    final = cmp.final
+    bias, se = final.welch.region_bias()
+    return {"verdict": cmp.verdict, "stages": len(_stages(cmp)), "spp": final.spp,
+            "relative_bias": bias, "relative_bias_se": se, "p_family": final.welch.p_family}
+
+
+def run(paths: list[Path], preset: Preset, *, bias: float, cache: Path,
+        names: list[str] | None = None, per_scene: int | None = None, seed: int = 0,
+        progress=print) -> dict:
+    """Judge the chosen configs of the scenes at `paths` as they are and with the bias
+    injected; returns the record (what --json writes)."""
+    t0, cpu0 = time.perf_counter(), time.process_time()
+    runs = [SceneRun.load(p, view=preset.view) for p in paths]
+    n_configs = sum(len(r.plan(preset).configs) for r in runs)
+    alpha = 1.0 - (1.0 - preset.alpha) ** (1.0 / max(1, n_configs))
+    ours_cache = RenderCache(caches.ours_dir(cache))
+    ref_cache = caches.reference_dir(cache)
+    pairs = chosen(runs, preset, names, per_scene, seed)
+    if not pairs:
+        raise UserError("no planned config to judge (a transport bias changes nothing at "
+                        "-m 0)", where="--configs" if names else "--scenes")
+    rows = []
+    for k, (scene, planned) in enumerate(pairs, 1):
+        cfg = planned.config
+        keep = sees_a_light(scene, cfg, ref_cache)
+
+        def ours(c, scene=scene):
+            return render_ours(scene, c, ours_cache)
+
+        def injected(c, ours=ours, keep=keep):
+            return transport_scaled(ours(c), keep, 1.0 - bias)
+
+        row = {"scene": scene.name, "config": planned.name, "args": str(cfg)}
+        for side, fn in (("correct", ours), ("injected", injected)):
+            row[side] = outcome(judge(scene, cfg, preset.ref_spp, fn, block=preset.block,
+                                      alpha=alpha, cache_dir=ref_cache)[2])
+        rows.append(row)
+        progress(printable(f"harness.bench injected: {k}/{len(pairs)} {scene.name} "
+                           f"{planned.name}: {row['correct']['verdict']}, injected "
+                           f"{row['injected']['verdict']}"))
+    left_out = {r.name: [p.name for p in r.plan(preset).configs if not biasable(p)]
+                for r in runs}
+    return {"preset": preset.name, "bias": bias, "alpha_report": preset.alpha,
+            "alpha_config": alpha, "configs_planned": n_configs,
+            "scenes": [str(p) for p in paths], "seed": seed, "per_scene": per_scene,
+            "rows": rows, "left_out": {k: v for k, v in left_out.items() if v},
+            "seconds": time.perf_counter() - t0, "cpu_seconds": time.process_time() - cpu0}
+
+
+def table(record: dict) -> str:
+    rows = record["rows"]
+    lines = [f"injected-bias bench: {len(rows)} configs at the {record['preset']} preset, "
+             f"a {record['bias']:.1%} transport bias, α = {record['alpha_report']:g} over "
+             f"the {record['configs_planned']} planned configs (per config "
+             f"{record['alpha_config']:.2g})",
+             f"  {'scene':<28} {'config':<20} {'correct':<12} {'injected':<12} stages  "
+             "whole-image bias seen (injected)"]
+    for r in rows:
+        c, b = r["correct"], r["injected"]
+        lines.append(f"  {r['scene']:<28} {r['config']:<20} {c['verdict']:<12} "
+                     f"{b['verdict']:<12} {c['stages']}/{b['stages']}     "
+                     f"{b['relative_bias']:+.2%} ± {b['relative_bias_se']:.2%} at "
+                     f"{b['spp']} spp")
+    flagged = sum(r["correct"]["verdict"] != "consistent" for r in rows)
+    found = sum(r["injected"]["verdict"] == "biased" for r in rows)
+    lines.append(f"  correct renders flagged: {flagged} of {len(rows)}; the injected bias "
+                 f"found: {found} of {len(rows)}")
+    for scene, names in record["left_out"].items():
+        lines.append(f"  left out on {scene} (emission only, nothing to bias): "
+                     f"{', '.join(names)}")
+    lines.append(f"  {record['seconds']:.0f} s wall, {record['cpu_seconds']:.0f} CPU s "
+                 "in this process")
+    return "\n".join(printable(line) for line in lines)
+
+
+def main(argv: list[str]) -> int:
+    p = ArgumentParser(prog="python -m harness.bench injected",
+                       description=__doc__.split("\n\n")[0])
+    p.add_argument("--scenes", nargs="+", metavar="DIR_OR_FILE",
+                   help="scene files or folders of .dae files (default: the bundled scenes)")
+    p.add_argument("--preset", choices=sorted(PRESETS), default="quick",
+                   help="the report's preset [quick]")
+    # (the bounds of flags with the same ranges: a fraction in (0, 1), a count, a seed)
+    p.add_argument("--bias", type=limits.flag("--alpha"), default=DEFAULT_BIAS,
+                   help=f"the transport bias injected, a fraction [{DEFAULT_BIAS}]")
+    p.add_argument("--configs", nargs="+", metavar="NAME",
+                   help="only these planned configs (default: every one that renders "
+                   "more than emission)")
+    p.add_argument("--per-scene", type=limits.flag("--trials"), metavar="K",
+                   help="K configs of each scene drawn at random (default: all)")
+    p.add_argument("--seed", type=limits.flag("--seed"), default=0, help="the draw's seed [0]")
+    p.add_argument("--cache", type=Path, default=caches.ROOT,
+                   help="cache root, the report's [.cache]")
+    p.add_argument("--json", type=Path, default=default_json(),
+                   help=f"write the record as JSON here [{default_json()}]")
+    args = p.parse_args(argv)
+    record = run(resolve_scenes(args.scenes), PRESETS[args.preset], bias=args.bias,
+                 cache=args.cache, names=args.configs, per_scene=args.per_scene,
+                 seed=args.seed)
+    print(table(record))
+    write_text(args.json, jsonio.dumps(record, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(run_cli(main))

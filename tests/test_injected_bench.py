@@ -1,0 +1,50 @@
+"""The injected-bias benchmark in miniature (harness.bench.injected): the report's own
+procedure at its own α passes a correct render and flags one with a transport bias."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from harness.bench import injected
+from harness.plan import PRESETS
+from scenes.make_scenes import bundled_scenes
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return next(p for p in bundled_scenes() if p.stem == "cornell_empty")
+
+
+def test_a_correct_render_passes_and_an_injected_bias_is_found(scene, tmp_path):
+    record = injected.run([scene], PRESETS["tiny"], bias=0.3, cache=tmp_path,
+                          names=["direct_light", "zero_bounce"], progress=lambda _: None)
+    (row,) = record["rows"]   # zero_bounce renders emission only: nothing to bias
+    assert row["config"] == "direct_light"
+    assert row["correct"]["verdict"] == "consistent"
+    assert row["injected"]["verdict"] == "biased"
+    assert row["injected"]["stages"] == 3          # confirmed twice, as the report does
+    assert row["injected"]["relative_bias"] < -0.1
+    assert record["left_out"] == {"cornell_empty": ["zero_bounce"]}
+    n = record["configs_planned"]
+    assert record["alpha_config"] == pytest.approx(1 - (1 - 0.01) ** (1 / n))
+    assert "found: 1 of 1" in injected.table(record)
+
+
+def test_per_scene_draws_that_many(scene):
+    from harness.pipeline import SceneRun
+
+    run = SceneRun.load(scene, view=PRESETS["tiny"].view)
+    pairs = injected.chosen([run], PRESETS["tiny"], None, 2, seed=5)
+    assert len(pairs) == 2 and all(injected.biasable(p) for _, p in pairs)
+    assert pairs == injected.chosen([run], PRESETS["tiny"], None, 2, seed=5)
+
+
+def test_cli_writes_the_record(scene, tmp_path, capsys):
+    out = tmp_path / "injected.json"
+    assert injected.main(["--scenes", str(scene), "--preset", "tiny", "--bias", "0.3",
+                          "--configs", "direct_light", "--cache", str(tmp_path),
+                          "--json", str(out)]) == 0
+    assert json.loads(out.read_text())["rows"][0]["injected"]["verdict"] == "biased"
+    assert "correct renders flagged: 0 of 1" in capsys.readouterr().out
