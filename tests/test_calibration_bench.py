@@ -73,10 +73,22 @@ def test_the_benchmark_measures_rates_bounds_and_power(result):
     last = c["power"]["0.01"]["last_stage"]["0.1"]  # 10% darker reaches the last stage in
     assert last["last_rendered"] >= TINY.power_last  # every trial: rendered or estimated
     assert last["last_rendered"] + last["last_pending"] == TINY.power_trials
+    assert result["pooled"]["trials"] == TINY.trials
     kinds = result["grader"]["kinds"]
     assert result["grader"]["trial_seed"] == result["trial_seed"]  # its seeds move with it
     assert kinds["correct"]["n"] == TINY.calibrations * TINY.submissions
     assert kinds["global_0.05"]["biased"] == kinds["global_0.05"]["n"]
+
+
+def test_pooled_false_alarms_count_a_config_of_the_same_flags_once():
+    def config(scene, args, biased):
+        return {"scene": scene, "args": args, "trials": 200,
+                "false_alarms": {f"{a:g}": {"biased": biased} for a in cal.ALPHAS}}
+
+    p = cal.pooled([config("a", "-m 1", 1), config("a", "-m 1", 1), config("b", "-m 1", 0)])
+    assert (p["configs"], p["trials"]) == (2, 400)
+    assert p["false_alarms"]["0.001"]["biased"] == 1
+    assert p["false_alarms"]["0.001"]["upper_95"] == pytest.approx(cal.upper_bound(1, 400))
 
 
 def test_the_trials_resume_from_their_cache(result):
@@ -145,7 +157,8 @@ def test_the_report_section_reads_the_json(result, tmp_path):
     assert not calibration_section(tmp_path, source)["available"]
     source.write_text(json.dumps(result))
     section = calibration_section(tmp_path, source)
-    assert section["available"] and len(section["rows"]) == 1
+    assert section["available"] and len(section["rows"]) == 2   # the config, then pooled
+    assert section["rows"][-1][0] == "all 1 distinct configs, pooled"
     assert (tmp_path / section["qq"]).is_file() and (tmp_path / section["power"]).is_file()
     source.write_text("{")
     assert "error" in calibration_section(tmp_path, source)

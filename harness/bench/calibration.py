@@ -452,6 +452,8 @@ def run_bench(size: Size, preset: Preset, *, ref_cache: Path = caches.REFERENCE,
                                       "args": str(planned.config), **summary,
                                       "seconds": time.perf_counter() - t})
             print(_gate_line(result["configs"][-1]), flush=True)
+    result["pooled"] = pooled(result["configs"])
+    print(_pooled_line(result["pooled"]), flush=True)
     if grader:
         run = SceneRun.load(bundled_scenes()[0].parent / "cornell_spheres.dae",
                             view=preset.view)
@@ -461,6 +463,34 @@ def run_bench(size: Size, preset: Preset, *, ref_cache: Path = caches.REFERENCE,
         print(_grader_lines(result["grader"]), flush=True)
     result["seconds"] = time.perf_counter() - t0
     return result
+
+
+def pooled(configs: list[dict]) -> dict:
+    """The gates' false alarms over all distinct configs together, per α: what a verdict
+    of the suite, drawn from any of its configs, gets wrong.
+
+    Why: with none in n trials the one-sided 95% bound is 1 − 0.05^(1/n) ≈ 3/n, so a bound
+    of 1.5·α on one config needs n ≥ 1,996 at α = 10⁻³; over the suite the full run's
+    trials reach that.  It is a rate over configs, not a bound on each one (a config with
+    a high rate can hide among many with none), so it is shown beside the per-config
+    figures, never instead of them.  Planned configs with the same flags on the same scene
+    (direct_light and light_samples_1 on a scene of one light) share their renders and
+    count once."""
+    distinct = {(c["scene"], c["args"]): c for c in configs}.values()
+    n = sum(c["trials"] for c in distinct)
+    out = {"configs": len(distinct), "trials": n, "false_alarms": {}}
+    for a in ALPHAS:
+        k = sum(c["false_alarms"][f"{a:g}"]["biased"] for c in distinct)
+        out["false_alarms"][f"{a:g}"] = {"biased": k, "rate": k / n if n else 0.0,
+                                         "upper_95": upper_bound(k, n)}
+    return out
+
+
+def _pooled_line(p: dict) -> str:
+    fa = p["false_alarms"]
+    rates = "  ".join(f"α={a}: {fa[a]['biased']}/{p['trials']} (≤{fa[a]['upper_95']:.2g})"
+                      for a in fa)
+    return f"{'pooled over':>28} {p['configs']} distinct configs  {rates}"
 
 
 def _gate_line(c: dict) -> str:

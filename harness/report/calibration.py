@@ -101,6 +101,11 @@ def _section(data: dict, folder: Path) -> dict:
                      *(_rate(fa[a], c["trials"]) for a in alphas),
                      str(fa[alphas[0]]["cannot_tell"]), percent(p50, ".1f", "%"),
                      percent(p90, ".1f", "%")])
+    pool = data.get("pooled")   # records before it have no pooled figure
+    if pool:
+        rows.append([f"all {pool['configs']} distinct configs, pooled", "", str(pool["trials"]),
+                     *(_rate(pool["false_alarms"][a], pool["trials"]) for a in alphas),
+                     "", "", ""])
     _qq_plot(folder / "calibration-qq.svg", configs)
     _power_plot(folder / "calibration-power.svg", configs, alphas[0])
     grader, course = data.get("grader"), data.get("course_power")
