@@ -83,8 +83,11 @@ def mistakes_item(ctx: Context, work_run: SceneRun, slug: str, plan: Plan) -> It
             bad = ctx.ours.render(work_run.scene, base.with_(mistake=name),
                                   accel=work_run.accel, camera=camera)
             y = luminance(bad.mean)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                log_ratio = np.where(lit, np.log2(np.maximum(y, 0.0) / y_ok), np.nan)
+            # only where the correct image is lit: elsewhere y_ok can be a denormal
+            ratio = np.divide(np.maximum(y, 0.0), y_ok, out=np.full_like(y, np.nan),
+                              where=lit)
+            with np.errstate(divide="ignore"):   # a black mistake pixel: log2(0) = −inf
+                log_ratio = np.log2(ratio)
             images = {"mistake": ctx.output(folder / f"mistake-{name}.png"),
                       "ratio": ctx.output(folder / f"mistake-{name}-ratio.png")}
             write_png(images["mistake"], bad.mean, watermark=False)
