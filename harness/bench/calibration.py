@@ -11,7 +11,9 @@ uses them), and prints and writes (`calibration.json`) for each planned config:
   dark / too bright, in the deciding stage's most significant block), the `cannot tell`
   rate, and per stage the block p-values of the trials that rendered it (their histogram
   and the lower tail of their QQ plot, with its 95% band: `stage_pvalues`), so the report
-  can show whether the test is valid below the levels a few hundred trials resolve.
+  can show whether the test is valid below the levels a few hundred trials resolve; and
+  the rates pooled over every distinct config (`pooled`), which resolve α = 10⁻³ where
+  one config's 200 trials cannot.
 - **Gate power.**  The first `power_trials` of the same renders with a transport-only bias:
   every pixel that does not see an emitter scaled by 1 − b (emission itself is never
   scaled: no real bug scales the light) for b in BIASES, judged the same way: the rate of
