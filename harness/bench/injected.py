@@ -189,10 +189,12 @@ def table(record: dict) -> str:
         c, b = r["correct"], r["injected"]
         d = c["detectable_bias"]
         seen = (f"{d:.1%}" if d is not None else "> 100%") if r["transport"] else "no transport"
+        shift = (f"{b['relative_bias']:+.2%} ± {b['relative_bias_se']:.2%} at {b['spp']} spp"
+                 if b["relative_bias_se"] is not None and math.isfinite(b["relative_bias_se"])
+                 else "—")   # (the record's JSON writes inf as null)
         lines.append(f"  {r['scene']:<28} {r['config']:<20} {c['verdict']:<12} "
                      f"{b['verdict']:<12} {c['stages']}/{b['stages']}     {seen:<16}  "
-                     f"{b['relative_bias']:+.2%} ± {b['relative_bias_se']:.2%} at "
-                     f"{b['spp']} spp")
+                     f"{shift}")
     lit = [r for r in rows if r["transport"]]
     flagged = sum(r["correct"]["verdict"] != "consistent" for r in rows)
     found = sum(r["injected"]["verdict"] == "biased" for r in lit)
@@ -201,9 +203,12 @@ def table(record: dict) -> str:
                  f"found: {found} of the {len(lit)} with light transport, and "
                  f"{sum(r['injected']['verdict'] == 'biased' for r in able)} of the "
                  f"{len(able)} whose test sees {record['bias']:.1%} with {POWER:.0%} power")
+    by_names: dict[str, list[str]] = {}
     for scene, names in record["left_out"].items():
-        lines.append(f"  left out on {scene} (emission only, nothing to bias): "
-                     f"{', '.join(names)}")
+        by_names.setdefault(", ".join(names), []).append(scene)
+    for names, scenes in by_names.items():
+        lines.append(f"  left out (emission only, nothing to bias): {names} on "
+                     f"{', '.join(scenes)}")
     lines.append(f"  {record['seconds']:.0f} s wall, {record['cpu_seconds']:.0f} CPU s "
                  "in this process")
     return "\n".join(printable(line) for line in lines)
