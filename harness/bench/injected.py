@@ -127,9 +127,11 @@ def outcome(cmp: Comparison, keep: np.ndarray) -> dict:
 
 def run(paths: list[Path], preset: Preset, *, bias: float, cache: Path,
         names: list[str] | None = None, per_scene: int | None = None, seed: int = 0,
-        progress=print) -> dict:
+        progress=print, keep_record=None) -> dict:
     """Judge the chosen configs of the scenes at `paths` as they are and with the bias
-    injected; returns the record (what --json writes)."""
+    injected; returns the record (what --json writes).  keep_record: called with the
+    record so far after each config (with "done" false until the last), so a run cut
+    short still leaves its figures."""
     t0, cpu0 = time.perf_counter(), time.process_time()
     runs = [SceneRun.load(p, view=preset.view) for p in paths]
     n_configs = sum(len(r.plan(preset).configs) for r in runs)
@@ -140,7 +142,19 @@ def run(paths: list[Path], preset: Preset, *, bias: float, cache: Path,
     if not pairs:
         raise UserError("no planned config to judge (a transport bias changes nothing at "
                         "-m 0)", where="--configs" if names else "--scenes")
-    rows = []
+    left_out = {r.name: [p.name for p in r.plan(preset).configs if not biasable(p)]
+                for r in runs}
+    rows: list[dict] = []
+
+    def record(done: bool) -> dict:
+        return {"preset": preset.name, "bias": bias, "alpha_report": preset.alpha,
+                "alpha_config": alpha, "configs_planned": n_configs,
+                "scenes": [str(p) for p in paths], "seed": seed, "per_scene": per_scene,
+                "chosen": len(pairs), "done": done,
+                "rows": rows, "left_out": {k: v for k, v in left_out.items() if v},
+                "seconds": time.perf_counter() - t0,
+                "cpu_seconds": time.process_time() - cpu0}
+
     for k, (scene, planned) in enumerate(pairs, 1):
         cfg = planned.config
         keep = sees_a_light(scene, cfg, ref_cache)
@@ -162,13 +176,9 @@ def run(paths: list[Path], preset: Preset, *, bias: float, cache: Path,
         progress(printable(f"harness.bench injected: {k}/{len(pairs)} {scene.name} "
                            f"{planned.name}: {row['correct']['verdict']}, injected "
                            f"{row['injected']['verdict']}"))
-    left_out = {r.name: [p.name for p in r.plan(preset).configs if not biasable(p)]
-                for r in runs}
-    return {"preset": preset.name, "bias": bias, "alpha_report": preset.alpha,
-            "alpha_config": alpha, "configs_planned": n_configs,
-            "scenes": [str(p) for p in paths], "seed": seed, "per_scene": per_scene,
-            "rows": rows, "left_out": {k: v for k, v in left_out.items() if v},
-            "seconds": time.perf_counter() - t0, "cpu_seconds": time.process_time() - cpu0}
+        if keep_record is not None and k < len(pairs):
+            keep_record(record(False))
+    return record(True)
 
 
 def powered(row: dict, bias: float) -> bool:
@@ -179,7 +189,8 @@ def powered(row: dict, bias: float) -> bool:
 
 def table(record: dict) -> str:
     rows = record["rows"]
-    lines = [f"injected-bias bench: {len(rows)} configs at the {record['preset']} preset, "
+    cut = "" if record.get("done", True) else f" (cut short: of {record['chosen']} chosen)"
+    lines = [f"injected-bias bench: {len(rows)} configs{cut} at the {record['preset']} preset, "
              f"a {record['bias']:.1%} transport bias, α = {record['alpha_report']:g} over "
              f"the {record['configs_planned']} planned configs (per config "
              f"{record['alpha_config']:.2g})",
@@ -235,11 +246,14 @@ def main(argv: list[str]) -> int:
     p.add_argument("--json", type=Path, default=default_json(),
                    help=f"write the record as JSON here [{default_json()}]")
     args = p.parse_args(argv)
+    def keep(record: dict) -> None:
+        write_text(args.json, jsonio.dumps(record, indent=2) + "\n")
+
     record = run(resolve_scenes(args.scenes), PRESETS[args.preset], bias=args.bias,
                  cache=args.cache, names=args.configs, per_scene=args.per_scene,
-                 seed=args.seed)
+                 seed=args.seed, keep_record=keep)
     print(table(record))
-    write_text(args.json, jsonio.dumps(record, indent=2) + "\n")
+    keep(record)
     return 0
 
 
