@@ -1312,3 +1312,34 @@ def test_report_killed_midway_resumes_from_the_cache(tmp_path):
     assert all(after.get(p) == ino for p, ino in killed.items()), "a cached entry was redone"
     assert not list(tmp_path.glob(".report.partial-*"))
     assert json.loads((out / "report.json").read_text())["summary"]["scenes"] == 2
+
+
+@pytest.mark.parametrize("stop", [KeyboardInterrupt, "Terminated"])
+def test_a_stop_inside_a_mitsuba_render_stops_as_itself(monkeypatch, stop):
+    """Dr.Jit hands an exception raised in our Python integrator (a stop signal's, among
+    them) back as the cause of a RuntimeError; harness.mitsuba.render re-raises the stop
+    itself, so run_cli exits 130 or 143 instead of printing a traceback."""
+    import harness.mitsuba as hm
+    from renderer.cli import Terminated
+
+    stop = Terminated if stop == "Terminated" else stop
+
+    class FakeMitsuba:
+        @staticmethod
+        def render(scene, **kwargs):
+            try:
+                raise stop()
+            except BaseException as err:
+                raise RuntimeError("drjit.custom(...): error while performing a custom "
+                                   "differentiable operation") from err
+
+    monkeypatch.setattr(hm, "import_mitsuba", lambda: FakeMitsuba)
+    with pytest.raises(stop):
+        hm.render(None, spp=1)
+
+    def other(scene, **kwargs):
+        raise RuntimeError("a real error")
+
+    monkeypatch.setattr(FakeMitsuba, "render", staticmethod(other))
+    with pytest.raises(RuntimeError, match="a real error"):
+        hm.render(None, spp=1)

@@ -23,6 +23,7 @@ import numpy as np
 
 from harness import jsonio
 from harness.mitsuba import import_mitsuba
+from harness.mitsuba import render as mitsuba_render
 from harness.mitsuba.export import load_scene
 from harness.plan import reference_scene
 from renderer import collada, limits
@@ -80,7 +81,7 @@ def bench_mitsuba(scene, config: Config, repeat: int) -> dict:
     out["load_s"] = time.perf_counter() - start
     for seed in range(1 + repeat):
         start, cpu = time.perf_counter(), time.process_time()
-        image = np.asarray(mi.render(mi_scene, spp=config.spp, seed=seed))  # forces eval
+        image = np.asarray(mitsuba_render(mi_scene, spp=config.spp, seed=seed))  # forces eval
         _timed(out, seed, start, cpu)
         mean = float(image[..., :3].mean())
     out["mean"] = mean
@@ -94,7 +95,7 @@ def series_seconds(scene: Scene, camera: Camera, config: Config, spps: Sequence[
     kernels, Dr.Jit tracing and compiling one kernel per spp) and then `repeat` more,
     whose median is the point's time.  The one-off costs are kept apart: our BVH build,
     Mitsuba's scene load, and each first render's excess over the median."""
-    mi = import_mitsuba()
+    import_mitsuba()  # loaded before anything is timed
     t0 = time.perf_counter()
     accel = build_accel(scene)
     ours: dict = {"bvh_build_s": time.perf_counter() - t0}
@@ -108,7 +109,7 @@ def series_seconds(scene: Scene, camera: Camera, config: Config, spps: Sequence[
 
     def mitsuba_once(n: int) -> float:
         start = time.perf_counter()
-        np.asarray(mi.render(mi_scene, spp=n, seed=config.seed))  # forces the evaluation
+        np.asarray(mitsuba_render(mi_scene, spp=n, seed=config.seed))  # forces evaluation
         return time.perf_counter() - start
 
     for side, once in ((ours, ours_once), (mits, mitsuba_once)):

@@ -22,6 +22,8 @@ import sys
 import tempfile
 from importlib import metadata
 
+from renderer.cli import Terminated
+
 VARIANT_ENV = "CS184_MITSUBA_VARIANT"  # the probe's answer, inherited by child processes
 LLVM_DEFAULT = "/usr/lib/x86_64-linux-gnu/libLLVM.so.19.1"
 LLVM_MIN_MAJOR = 16
@@ -140,3 +142,22 @@ def import_mitsuba():
 def mitsuba_version() -> str:
     """Mitsuba's version without importing it (cache keys are made in any process)."""
     return metadata.version("mitsuba")
+
+
+def render(scene, **kwargs):
+    """`mi.render(scene, **kwargs)`, except that a stop signal arriving inside it stops
+    the caller as itself.
+
+    Why: our moment integrator is Python code run inside Dr.Jit, where renderer.cli's
+    SIGTERM or SIGINT handler raises; Dr.Jit hands that exception back as the cause of a
+    RuntimeError ("error while performing a custom differentiable operation"), which the
+    tools' run_cli would print as a traceback instead of stopping with 143 or 130."""
+    try:
+        return import_mitsuba().render(scene, **kwargs)
+    except RuntimeError as err:
+        cause = err.__cause__
+        while cause is not None:
+            if isinstance(cause, (KeyboardInterrupt, Terminated)):
+                raise cause from None
+            cause = cause.__cause__
+        raise

@@ -43,7 +43,7 @@ import OpenEXR
 
 from harness import caches
 from harness.executor import Planner, Task, worker_threads
-from harness.mitsuba import import_mitsuba, mitsuba_variant, mitsuba_version
+from harness.mitsuba import import_mitsuba, mitsuba_variant, mitsuba_version, render
 from harness.mitsuba.export import EXPORT_FORMAT, Export, build_export, joint_gap, load_export
 from harness.plan import mitsuba_meaning, reference_scene
 from renderer import fsutil
@@ -176,12 +176,11 @@ def render_moments(folder: Path, spp: int, seed: int, width: int, height: int,
                    ) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
     """Render an exported scene with moments in chunks; returns float64 (m1, m2, ym) per
     part (a joint pass has two: its film's channels are CHANNELS of each part in turn)."""
-    mi = import_mitsuba()
     mi_scene = load_export(folder)
     s = np.zeros((height, width, parts, PER_PART))
     done = 0
     for c, n in enumerate(chunk_plan(spp, width, height)):
-        image = np.asarray(mi.render(mi_scene, spp=n, seed=_seed32("chunk", seed, c)),
+        image = np.asarray(render(mi_scene, spp=n, seed=_seed32("chunk", seed, c)),
                            dtype=np.float64)
         s += n * image[..., :PER_PART * parts].reshape(height, width, parts, PER_PART)
         done += n
