@@ -16,8 +16,10 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from harness import caches
-from harness.compare import Comparison, compare
+from harness.compare import Comparison, compare, luminance
 from harness.mitsuba.reference import reference
 from harness.plan import (
     CONFIRM_BUDGET,
@@ -103,6 +105,30 @@ def render_reference(run: SceneRun, config: Config, ref_spp: int, *,
     rule leaves unbiased (harness.compare.stopped_difference)."""
     return reference(run.scene, run.camera(config), reference_config(config, ref_spp),
                      cache_dir=cache_dir, refresh=refresh)
+
+
+LIT_SPP = 16  # the zero-bounce reference's samples: enough to find the pixels an emitter covers
+
+
+def lit_config(config: Config) -> Config:
+    """The zero-bounce config whose reference shows which pixels see a light."""
+    return config.with_(max_depth=0, adaptive_batch=0)
+
+
+def sees_a_light(run: SceneRun, config: Config, ref_cache: Path = DEFAULT_CACHE
+                 ) -> np.ndarray:
+    """(H,W): the pixels whose zero-bounce image (Mitsuba's) is not black: those a
+    transport-only bias leaves alone, since no real bug scales the light."""
+    seen = render_reference(run, lit_config(config), LIT_SPP, cache_dir=ref_cache)
+    return luminance(seen.mean) > 0
+
+
+def transport_lit(config: Config, ref_mean: np.ndarray, keep: np.ndarray) -> bool:
+    """Whether a transport-only bias changes `config`'s image: some pixel that does not
+    see a light (outside `keep`, `sees_a_light`) is lit.  Never at -m 0, whose only light
+    is emission: there the lit pixels outside `keep` are a light's edges, which the
+    zero-bounce reference's few samples happened to miss."""
+    return config.max_depth > 0 and bool((luminance(ref_mean)[~keep] > 0).any())
 
 
 def judge(run: SceneRun, config: Config, ref_spp: int, ours: Callable[[Config], RenderResult],

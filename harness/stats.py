@@ -23,7 +23,13 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import special
+from scipy import optimize, special
+from scipy import stats as sps
+
+POWER = 0.9  # every detectable bias the harness states is found with this probability
+# the bias a verdict should see with POWER: the grader's default for "cannot tell", and
+# where the report marks a ✓ as weak
+RESOLUTION = 0.05
 
 
 @dataclass(frozen=True)
@@ -115,6 +121,31 @@ def skew_corrected_pvalue(t: np.ndarray, dof: np.ndarray | float,
                      heavier * (2 * zc * zc + 1) / (6 * mills), 0.0)
         tail = np.where(student > 0, student * np.exp(r), 0.0)
     return np.minimum(1.0, 2.0 * tail)
+
+
+def detectable_scale(shift: np.ndarray, se: np.ndarray, alpha: float, n_tests: int,
+                     power: float = POWER) -> float | None:
+    """The smallest b for which a family of independent block tests, block k moved by
+    b·shift[k] in units where its standard error is se[k], rejects with probability
+    `power`; None when even b = 1 does not.
+
+    Normal theory at the first Holm step: the family rejects when some block's |t|
+    passes c = z(α / 2m) for its m tests, which block k does with probability
+    Φ(b·shift_k/se_k − c) + Φ(−b·shift_k/se_k − c).  (Later Holm steps only add to it,
+    so this errs on the side of stating too large a b.)"""
+    ok = (se > 0) & (shift != 0)
+    if not ok.any():
+        return None
+    c = float(sps.norm.isf(alpha / (2 * max(n_tests, 1))))
+    ratio = np.abs(shift[ok]) / se[ok]
+
+    def shortfall(log_b: float) -> float:
+        z = np.exp(log_b) * ratio
+        return 1.0 - float(np.prod(sps.norm.cdf(c - z) - sps.norm.cdf(-c - z))) - power
+
+    if shortfall(0.0) < 0:
+        return None
+    return float(np.exp(optimize.brentq(shortfall, np.log(1e-9), 0.0)))
 
 
 def adjust_pvalues(p: np.ndarray, method: str = "holm") -> np.ndarray:

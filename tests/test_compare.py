@@ -561,3 +561,32 @@ def test_the_last_of_several_stages_decides():
     assert text.startswith("CONSISTENT after confirmation") and text.count("rejected") == 2
     first.confirmation.confirmation = compare.compare(darker, ref, block=8)
     assert first.verdict == "biased" and "Confirmed" in first.summary()
+
+
+def _normal_render(mu: np.ndarray, spp: int, rng) -> RenderResult:
+    x = mu[..., None] * (1.0 + 0.5 * rng.standard_normal(mu.shape + (spp,)))
+    s = np.repeat(x[..., None], 3, axis=-1)
+    return RenderResult(s.sum(axis=2), (s * s).sum(axis=2), np.full(mu.shape, spp))
+
+
+def test_the_stated_detectable_bias_is_found_about_that_often():
+    """Where normal theory holds, a transport bias of the stated 90%-power size is found
+    in about 90% of trials, and half of it far less often."""
+    rng = np.random.default_rng(11)
+    yy, xx = np.mgrid[0:32, 0:32]
+    mu = 0.2 + 0.6 * xx / 32
+    keep = xx < 8                        # these pixels "see a light": never scaled
+    ref = _normal_render(mu, 256, rng)
+    first = compare.compare(_normal_render(mu, 16, rng), ref, block=8, alpha=0.01, measure=False)
+    b90 = first.detectable_bias(keep)
+    assert 0.01 < b90 < 0.5
+
+    def found(b: float) -> float:
+        factor = np.where(keep, 1.0, 1.0 - b)
+        return np.mean([compare.compare(_normal_render(mu, 16, rng).scaled(factor), ref, block=8,
+                                alpha=0.01, measure=False).welch.reject
+                        for _ in range(200)])
+
+    assert 0.8 <= found(b90) <= 0.97
+    assert found(b90 / 2) < 0.5
+    assert first.detectable_bias(np.ones_like(keep)) is None   # all light

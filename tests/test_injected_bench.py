@@ -5,13 +5,10 @@ from __future__ import annotations
 
 import json
 
-import numpy as np
 import pytest
 
 from harness.bench import injected
-from harness.compare import compare
 from harness.plan import PRESETS
-from renderer.result import RenderResult
 from scenes.make_scenes import bundled_scenes
 
 
@@ -53,31 +50,3 @@ def test_cli_writes_the_record(scene, tmp_path, capsys):
     assert json.loads(out.read_text())["rows"][0]["injected"]["verdict"] == "biased"
     assert "correct renders flagged: 0 of 1" in capsys.readouterr().out
 
-
-def _normal_render(mu: np.ndarray, spp: int, rng) -> RenderResult:
-    x = mu[..., None] * (1.0 + 0.5 * rng.standard_normal(mu.shape + (spp,)))
-    s = np.repeat(x[..., None], 3, axis=-1)
-    return RenderResult(s.sum(axis=2), (s * s).sum(axis=2), np.full(mu.shape, spp))
-
-
-def test_the_stated_detectable_bias_is_found_about_that_often():
-    """Where normal theory holds, a transport bias of the stated 90%-power size is found
-    in about 90% of trials, and half of it far less often."""
-    rng = np.random.default_rng(11)
-    yy, xx = np.mgrid[0:32, 0:32]
-    mu = 0.2 + 0.6 * xx / 32
-    keep = xx < 8                        # these pixels "see a light": never scaled
-    ref = _normal_render(mu, 256, rng)
-    first = compare(_normal_render(mu, 16, rng), ref, block=8, alpha=0.01, measure=False)
-    b90 = injected.detectable_bias(first, keep)
-    assert 0.01 < b90 < 0.5
-
-    def found(b: float) -> float:
-        factor = np.where(keep, 1.0, 1.0 - b)
-        return np.mean([compare(_normal_render(mu, 16, rng).scaled(factor), ref, block=8,
-                                alpha=0.01, measure=False).welch.reject
-                        for _ in range(200)])
-
-    assert 0.8 <= found(b90) <= 0.97
-    assert found(b90 / 2) < 0.5
-    assert injected.detectable_bias(first, np.ones_like(keep)) is None   # all light

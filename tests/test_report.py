@@ -103,6 +103,13 @@ def test_report_generates_and_its_json_validates(reports):
     conv = names["cornell_spheres"]["convergence"]
     assert conv["repeat"] >= 1 and conv["one_off"]["mitsuba"]["scene_load_s"] > 0
     assert not data["stability"]["notes"], data["stability"]["notes"]
+    # each config says what its test could see; -m 0 shows only emission
+    configs = {(sc["name"], c["name"]): c for sc in data["scenes"] for c in sc["configs"]}
+    assert not configs["cornell_spheres", "zero_bounce"]["transport_lit"]
+    seen = configs["cornell_spheres", "direct_light"]["detectable_bias"]
+    assert configs["cornell_spheres", "direct_light"]["transport_lit"] and 0 < seen < 1
+    assert s["weak"]["configs"] == sum(s["weak"]["names"].values())
+    assert "bias found 90%" in (folder / "index.html").read_text()
     # every file the page names exists and lies inside the report folder
     html = (folder / "index.html").read_text()
     for ref in re.findall(r'(?:src|href)="([^"#][^"]*)"', html):

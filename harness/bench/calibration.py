@@ -56,11 +56,11 @@ import numpy as np
 from scipy import stats as sps
 
 from harness import caches, identity, jsonio
-from harness.compare import Comparison, compare, luminance
+from harness.compare import Comparison, compare
 from harness.grade import Grader
 from harness.grade.calibrate import calibrate, code_values, with_luminance
 from harness.grade.submission import Submission
-from harness.pipeline import SceneRun, render_ours, render_reference
+from harness.pipeline import SceneRun, render_ours, render_reference, sees_a_light
 from harness.plan import (
     CONFIRM_FACTOR,
     CONFIRM_STAGES,
@@ -157,14 +157,6 @@ def procedure(chain: list[Comparison], alpha: float) -> str:
 def transport_scaled(result: RenderResult, keep: np.ndarray, factor: float) -> RenderResult:
     """Every sample of the pixels outside `keep` (those that see an emitter) times factor."""
     return result.scaled(np.where(keep, 1.0, factor))
-
-
-def sees_a_light(run: SceneRun, config: Config, ref_cache: Path) -> np.ndarray:
-    """(H,W): the pixels whose zero-bounce image is not black, which a transport-only bias
-    leaves alone."""
-    seen = render_reference(run, config.with_(max_depth=0, adaptive_batch=0), 16,
-                            cache_dir=ref_cache)
-    return luminance(seen.mean) > 0
 
 
 def stage_reference(run: SceneRun, config: Config, stage: int, preset: Preset,

@@ -24,24 +24,21 @@ import time
 from pathlib import Path
 
 import numpy as np
-from scipy import optimize
-from scipy import stats as sps
 
 from harness import caches, jsonio
-from harness.bench.calibration import sees_a_light, transport_scaled
-from harness.compare import Comparison, luminance
-from harness.pipeline import SceneRun, judge, render_ours
+from harness.bench.calibration import transport_scaled
+from harness.compare import Comparison
+from harness.pipeline import SceneRun, judge, render_ours, sees_a_light, transport_lit
 from harness.plan import PRESETS, Planned, Preset
 from harness.render_cache import RenderCache
 from harness.report.generate import resolve_scenes
-from harness.stats import block_sum
+from harness.stats import POWER
 from renderer import limits
 from renderer.cli import ArgumentParser, run_cli
 from renderer.errors import UserError, printable
 from renderer.fsutil import write_text
 
 DEFAULT_BIAS = 0.03
-POWER = 0.9  # the detectable bias is stated at this probability of detection
 
 
 def default_json(root: Path = caches.ROOT) -> Path:
@@ -77,44 +74,6 @@ def _stages(cmp: Comparison) -> list[Comparison]:
     return chain
 
 
-def transport_share(cmp: Comparison, keep: np.ndarray) -> np.ndarray:
-    """Per block (Hb,Wb), the mean luminance of the reference over the block's tested
-    pixels that do not see a light: what a transport-only bias scales."""
-    wt = cmp.welch
-    y = np.where(keep, 0.0, luminance(cmp.ref_mean))
-    return block_sum(y, wt.block, wt.mask) / np.maximum(wt.npix, 1)
-
-
-def detectable_bias(cmp: Comparison, keep: np.ndarray, power: float = POWER) -> float | None:
-    """The transport-only bias that this stage's test rejects with probability `power`:
-    None where even 100% would not reach it (or nothing is lit by transport).
-
-    Normal theory at the first Holm step: the family rejects when some block's |t| passes
-    c = z(α / 2m) for its m tests, and a bias b moves block k's mean difference by
-    b · share_k (`transport_share`), so block k rejects with probability
-    Φ(b·share_k/se_k − c) + Φ(−b·share_k/se_k − c), the blocks independently.  It is a
-    statement about this render's noise, as the test estimated it: where a heavy tail
-    makes the block variances too small it is too hopeful, which is what the injected
-    bias checks.  (For an adaptive render the test's count weights are left out.)"""
-    wt = cmp.welch
-    if wt.tested.ndim != 2:
-        return None                      # per-channel tests: not the report's luminance
-    share, se = transport_share(cmp, keep), wt.se
-    ok = wt.tested & (se > 0) & (share > 0)
-    if not ok.any():
-        return None
-    c = float(sps.norm.isf(wt.alpha / (2 * max(wt.n_tests, 1))))
-    ratio = share[ok] / se[ok]
-
-    def shortfall(log_b: float) -> float:
-        z = math.exp(log_b) * ratio
-        return 1.0 - np.prod(sps.norm.cdf(c - z) - sps.norm.cdf(-c - z)) - power
-
-    if shortfall(0.0) < 0:
-        return None
-    return math.exp(optimize.brentq(shortfall, math.log(1e-9), 0.0))
-
-
 def outcome(cmp: Comparison, keep: np.ndarray) -> dict:
     """A judged config as the table shows it: the verdict, the stages it took, and the
     deciding stage's whole-image relative bias, smallest adjusted p and detectable bias."""
@@ -122,7 +81,7 @@ def outcome(cmp: Comparison, keep: np.ndarray) -> dict:
     bias, se = final.welch.region_bias()
     return {"verdict": cmp.verdict, "stages": len(_stages(cmp)), "spp": final.spp,
             "relative_bias": bias, "relative_bias_se": se, "p_family": final.welch.p_family,
-            "detectable_bias": detectable_bias(final, keep)}
+            "detectable_bias": final.detectable_bias(keep)}
 
 
 def run(paths: list[Path], preset: Preset, *, bias: float, cache: Path,
@@ -171,7 +130,7 @@ def run(paths: list[Path], preset: Preset, *, bias: float, cache: Path,
                           cache_dir=ref_cache)[2]
             row[side] = outcome(first, keep)
         # hemisphere sampling never finds a delta light: then nothing is lit by transport
-        row["transport"] = bool(transport_share(first, keep).sum() > 0)
+        row["transport"] = transport_lit(cfg, first.ref_mean, keep)
         rows.append(row)
         progress(printable(f"harness.bench injected: {k}/{len(pairs)} {scene.name} "
                            f"{planned.name}: {row['correct']['verdict']}, injected "

@@ -42,7 +42,7 @@ from matplotlib.patches import Rectangle
 from skimage.metrics import structural_similarity
 
 from harness.plan import CONFIRM_FACTOR
-from harness.stats import BlockTest, VarianceTerm, block_sum, block_test
+from harness.stats import BlockTest, VarianceTerm, block_sum, block_test, detectable_scale
 from renderer.fsutil import atomic_path
 from renderer.imageio import tonemap_cs184
 from renderer.result import RenderResult
@@ -282,6 +282,26 @@ class Comparison:
             return None
         worst = float(np.abs(self.skewness[rejected]).max())
         return int(2 ** math.ceil(math.log2(self.spp * (worst / SKEW_MAX) ** 2)))
+
+    def detectable_bias(self, keep: np.ndarray) -> float | None:
+        """The transport-only bias (every pixel outside `keep`, those that see a light,
+        darker by b) that this stage's test finds with probability stats.POWER; None
+        where even 100% would not be found, or no tested pixel is lit by transport.
+
+        A bias b moves block k's mean difference by b times the block's mean reference
+        luminance outside `keep`, against the block's standard error as the test
+        estimated it (`harness.stats.detectable_scale`).  So it speaks for this render's
+        noise: where a heavy tail leaves the block variances too small it is too hopeful
+        (harness.bench.injected measures that); a light's edge pixels that `keep` missed
+        count as transport, a few pixels, also hopeful; and for an adaptive render the
+        test's count weights are left out.  Luminance tests only (the report's and the
+        gates')."""
+        wt = self.welch
+        if wt.tested.ndim != 2:
+            return None
+        y = np.where(keep, 0.0, luminance(self.ref_mean))
+        shift = block_sum(y, wt.block, wt.mask) / np.maximum(wt.npix, 1)
+        return detectable_scale(np.where(wt.tested, shift, 0.0), wt.se, wt.alpha, wt.n_tests)
 
     @property
     def final(self) -> Comparison:

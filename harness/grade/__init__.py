@@ -87,7 +87,7 @@ from harness.grade.mistakes import (
 from harness.grade.submission import Submission
 from harness.mitsuba.reference import reference, reference_tasks
 from harness.plan import grade_block, reference_config, reference_spp
-from harness.stats import VarianceTerm, block_mean, upsample
+from harness.stats import POWER, RESOLUTION, VarianceTerm, block_mean, upsample
 from renderer.accel import build_accel
 from renderer.camera import place
 from renderer.collada import load
@@ -108,7 +108,6 @@ OWN_NOISE = (0, 3)  # the null model's terms that are a submission's own noise (
 #                     the quantization floor); the others are the calibration's and the centre's
 WIDENINGS = 2  # ρ̂ is refined once against the widened model: near the clip the submission
 #               clips where ours does not, and the first estimate falls short (3.6 for 4)
-POWER = 0.9  # the detectable bias is stated at this probability of detection
 DETECTABLE_KIND = "a uniform global scale of the whole image's radiance"
 TRUTHS = (COURSE, PHYSICAL)  # the ground truths a submission is graded against
 
@@ -183,7 +182,7 @@ class Grader:
     def __init__(self, reference: RenderResult, calibration: Calibration, *,
                  config: Config | None = None, stopping: Centre | None = None,
                  alpha: float = 0.01,
-                 block: int | None = None, resolution: float = 0.05,
+                 block: int | None = None, resolution: float = RESOLUTION,
                  candidates: Sequence[Candidate] = ()):
         h, w = calibration.shape
         if reference.shape != (h, w):

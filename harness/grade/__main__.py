@@ -26,6 +26,7 @@ from harness.grade.outputs import GRADES_CSV, GRADES_JSON, IMAGES, INDEX_HTML, w
 from harness.grade.submission import read_submission
 from harness.mitsuba.reference import CHUNK_LANES
 from harness.plan import reference_spp
+from harness.stats import RESOLUTION
 from renderer import fsutil, limits
 from renderer.cli import ArgumentParser, run_cli
 from renderer.config import Config
@@ -43,7 +44,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, help="write grades.json, grades.csv, index.html here")
     p.add_argument("--alpha", type=limits.flag("--alpha"), default=0.01,
                    help="family-wise error rate [0.01]")
-    p.add_argument("--resolution", type=limits.flag("--resolution"), default=0.05,
+    p.add_argument("--resolution", type=limits.flag("--resolution"), default=RESOLUTION,
                    help="smallest relative bias a verdict must be able to see [0.05]")
     p.add_argument("--block", type=limits.flag("--block"),
                    help="block side in pixels [16 at 480×360]")

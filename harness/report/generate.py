@@ -58,6 +58,7 @@ from harness.report.outputs import OutputCache
 from harness.report.properties import property_section
 from harness.report.stability import stability_summary
 from harness.report.text import duration
+from harness.stats import RESOLUTION
 from renderer import fsutil
 from renderer.errors import UserError, printable
 from scenes.make_scenes import bundled_scenes
@@ -281,8 +282,14 @@ def generate(paths: list[Path], preset: Preset, out: Path, *, cache: Path = cach
         report["properties"] = property_section(preset, ctx.outputs) if properties else None
         lap("properties")
         report["environment"] = envinfo.environment()
+        weak = [r for r in records if r.get("transport_lit") and (
+            r.get("detectable_bias") is None or r["detectable_bias"] > RESOLUTION)]
         report["summary"] = {
             "scenes": len(scenes), "configs": len(records),
+            # configs whose ✓ could not have seen a transport bias of RESOLUTION (90%)
+            "weak": {"resolution": RESOLUTION, "configs": len(weak),
+                     "names": {n: sum(r["name"] == n for r in weak)
+                               for n in sorted({r["name"] for r in weak})}},
             "passed": sum(r["verdict"] == "consistent" for r in records),
             "failed": sum(r["verdict"] == "biased" for r in records),
             "undecided": sum(r["verdict"] == "cannot tell" for r in records),

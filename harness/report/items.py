@@ -27,7 +27,16 @@ from harness.compare import RELMSE_EPS, error_map_png, luminance, mean_and_varia
 from harness.executor import Planner, Task
 from harness.mitsuba.export import LIGHT_SEMANTICS, MATERIAL_SEMANTICS, build_export
 from harness.mitsuba.reference import reference_tasks
-from harness.pipeline import SceneRun, render_ours, render_reference, run_config
+from harness.pipeline import (
+    LIT_SPP,
+    SceneRun,
+    lit_config,
+    render_ours,
+    render_reference,
+    run_config,
+    sees_a_light,
+    transport_lit,
+)
 from harness.plan import (
     DEEP,
     DEPTHS,
@@ -43,7 +52,7 @@ from harness.plan import (
 from harness.render_cache import RenderCache, render_task
 from harness.report import plots
 from harness.report.outputs import OutputCache
-from harness.stats import block_mean
+from harness.stats import POWER, block_mean
 from renderer.cli import stop_requested
 from renderer.config import Config
 from renderer.imageio import write_png, write_rate_png
@@ -160,8 +169,13 @@ def config_item(ctx: Context, work_run: SceneRun, slug: str, planned: Planned) -
         images.update({k: ctx.output(Path(v)) for k, v in maps.items()})
         cfg = planned.config
         st = out.ours.stats
+        keep = sees_a_light(work_run, planned.config, ctx.ref_cache)
         record.update({
             "verdict": out.comparison.verdict,
+            # what the deciding stage could see: a transport bias found with POWER
+            # (None: not even 100%; or nothing is lit by transport, as transport_lit says)
+            "detectable_bias": out.comparison.final.detectable_bias(keep),
+            "transport_lit": transport_lit(planned.config, out.ref.mean, keep),
             "summary": out.comparison.summary(),
             "comparison": out.comparison.to_dict(),
             "ours": {"seconds": st.get("seconds"), "mrays_per_s": st.get("mrays_per_s"),
@@ -187,11 +201,13 @@ def config_item(ctx: Context, work_run: SceneRun, slug: str, planned: Planned) -
         return record
 
     key = ctx.outputs.key({"item": "config", "name": planned.name, "slug": slug,
+                           "power": POWER,
                            "preset": ctx.preset.name, "ref_spp": ctx.preset.ref_spp,
                            "block": ctx.preset.block, "alpha": ctx.alpha,
                            **ctx.digests(work_run, planned.config)})
     return Item(planned.name, _guarded(run, base), key,
-                [(planned.config, "radiance")], [(planned.config, ctx.preset.ref_spp)],
+                [(planned.config, "radiance")],
+                [(planned.config, ctx.preset.ref_spp), (lit_config(planned.config), LIT_SPP)],
                 compares=1)
 
 
