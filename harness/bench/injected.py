@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -86,7 +87,8 @@ def outcome(cmp: Comparison, keep: np.ndarray) -> dict:
 
 def run(paths: list[Path], preset: Preset, *, bias: float, cache: Path,
         names: list[str] | None = None, per_scene: int | None = None, seed: int = 0,
-        progress=print, keep_record=None) -> dict:
+        progress: Callable[[str], None] = print,
+        keep_record: Callable[[dict], None] | None = None) -> dict:
     """Judge the chosen configs of the scenes at `paths` as they are and with the bias
     injected; returns the record (what --json writes).  keep_record: called with the
     record so far after each config (with "done" false until the last), so a run cut
@@ -126,11 +128,11 @@ def run(paths: list[Path], preset: Preset, *, bias: float, cache: Path,
 
         row = {"scene": scene.name, "config": planned.name, "args": str(cfg)}
         for side, fn in (("correct", ours), ("injected", injected)):
-            first = judge(scene, cfg, preset.ref_spp, fn, block=preset.block, alpha=alpha,
-                          cache_dir=ref_cache)[2]
-            row[side] = outcome(first, keep)
+            judged = judge(scene, cfg, preset.ref_spp, fn, block=preset.block, alpha=alpha,
+                           cache_dir=ref_cache)[2]
+            row[side] = outcome(judged, keep)
         # hemisphere sampling never finds a delta light: then nothing is lit by transport
-        row["transport"] = transport_lit(cfg, first.ref_mean, keep)
+        row["transport"] = transport_lit(cfg, judged.ref_mean, keep)
         rows.append(row)
         progress(printable(f"harness.bench injected: {k}/{len(pairs)} {scene.name} "
                            f"{planned.name}: {row['correct']['verdict']}, injected "
@@ -205,6 +207,7 @@ def main(argv: list[str]) -> int:
     p.add_argument("--json", type=Path, default=default_json(),
                    help=f"write the record as JSON here [{default_json()}]")
     args = p.parse_args(argv)
+
     def keep(record: dict) -> None:
         write_text(args.json, jsonio.dumps(record, indent=2) + "\n")
 
