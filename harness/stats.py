@@ -129,10 +129,11 @@ def detectable_scale(shift: np.ndarray, se: np.ndarray, alpha: float, n_tests: i
     b·shift[k] in units where its standard error is se[k], rejects with probability
     `power`; None when even b = 1 does not.
 
-    Normal theory at the first Holm step: the family rejects when some block's |t|
-    passes c = z(α / 2m) for its m tests, which block k does with probability
-    Φ(b·shift_k/se_k − c) + Φ(−b·shift_k/se_k − c).  (Later Holm steps only add to it,
-    so this errs on the side of stating too large a b.)"""
+    Holm's family rejects exactly when its first step does, when some block's |t| passes
+    c = z(α / 2m) for its m tests; in normal theory block k does so with probability
+    Φ(b·shift_k/se_k − c) + Φ(−b·shift_k/se_k − c).  (Student's tails and the skewness
+    correction are left out: at the block sizes the harness uses, their degrees of
+    freedom are in the thousands.)"""
     ok = (se > 0) & (shift != 0)
     if not ok.any():
         return None
