@@ -9,6 +9,7 @@ import pytest
 
 from harness.bench import injected
 from harness.plan import PRESETS
+from harness.report.calibration import injected_section
 from scenes.make_scenes import bundled_scenes
 
 
@@ -49,4 +50,10 @@ def test_cli_writes_the_record(scene, tmp_path, capsys):
                           "--json", str(out)]) == 0
     assert json.loads(out.read_text())["rows"][0]["injected"]["verdict"] == "biased"
     assert "correct renders flagged: 0 of 1" in capsys.readouterr().out
+    section = injected_section(out)   # what the report's section shows
+    assert section["summary"] == {"configs": 1, "flagged": 0, "lit": 1, "found": 1,
+                                  "powered": 1, "found_powered": 1}
+    assert section["rows"][0][:4] == ["cornell_empty", "direct_light", "consistent", "biased"]
+    out.write_text("{")
+    assert injected_section(out) is None and injected_section(tmp_path / "none") is None
 

@@ -32,6 +32,7 @@ from harness.compare import Comparison
 from harness.pipeline import SceneRun, judge, render_ours, sees_a_light, transport_lit
 from harness.plan import PRESETS, Planned, Preset
 from harness.render_cache import RenderCache
+from harness.report.calibration import INJECTED_SOURCE
 from harness.report.generate import resolve_scenes
 from harness.stats import POWER
 from renderer import limits
@@ -43,7 +44,7 @@ DEFAULT_BIAS = 0.03
 
 
 def default_json(root: Path = caches.ROOT) -> Path:
-    return caches.bench_dir(root) / "injected.json"
+    return caches.bench_dir(root) / INJECTED_SOURCE
 
 
 def biasable(planned: Planned) -> bool:
@@ -111,8 +112,9 @@ def run(paths: list[Path], preset: Preset, *, bias: float, cache: Path,
         return {"preset": preset.name, "bias": bias, "alpha_report": preset.alpha,
                 "alpha_config": alpha, "configs_planned": n_configs,
                 "scenes": [str(p) for p in paths], "seed": seed, "per_scene": per_scene,
-                "chosen": len(pairs), "done": done,
-                "rows": rows, "left_out": {k: v for k, v in left_out.items() if v},
+                "chosen": len(pairs), "done": done, "power": POWER,
+                "rows": rows, "summary": counts(rows, bias),
+                "left_out": {k: v for k, v in left_out.items() if v},
                 "seconds": time.perf_counter() - t0,
                 "cpu_seconds": time.process_time() - cpu0}
 
@@ -148,6 +150,22 @@ def powered(row: dict, bias: float) -> bool:
     return d is not None and d <= bias
 
 
+def counts(rows: list[dict], bias: float) -> dict:
+    """What the rows add up to: correct renders flagged; configs with light transport, and
+    of them where the bias was found; those whose test claims POWER at `bias`, and of
+    them where it was found (the claim's check)."""
+    lit = [r for r in rows if r["transport"]]
+    able = [r for r in lit if powered(r, bias)]
+
+    def found(rs: list[dict]) -> int:
+        return sum(r["injected"]["verdict"] == "biased" for r in rs)
+
+    return {"configs": len(rows),
+            "flagged": sum(r["correct"]["verdict"] != "consistent" for r in rows),
+            "lit": len(lit), "found": found(lit), "powered": len(able),
+            "found_powered": found(able)}
+
+
 def table(record: dict) -> str:
     rows = record["rows"]
     cut = "" if record.get("done", True) else f" (cut short: of {record['chosen']} chosen)"
@@ -167,14 +185,11 @@ def table(record: dict) -> str:
         lines.append(f"  {r['scene']:<28} {r['config']:<20} {c['verdict']:<12} "
                      f"{b['verdict']:<12} {c['stages']}/{b['stages']}     {seen:<16}  "
                      f"{shift}")
-    lit = [r for r in rows if r["transport"]]
-    flagged = sum(r["correct"]["verdict"] != "consistent" for r in rows)
-    found = sum(r["injected"]["verdict"] == "biased" for r in lit)
-    able = [r for r in lit if powered(r, record["bias"])]
-    lines.append(f"  correct renders flagged: {flagged} of {len(rows)}; the injected bias "
-                 f"found: {found} of the {len(lit)} with light transport, and "
-                 f"{sum(r['injected']['verdict'] == 'biased' for r in able)} of the "
-                 f"{len(able)} whose test sees {record['bias']:.1%} with {POWER:.0%} power")
+    n = counts(rows, record["bias"])
+    lines.append(f"  correct renders flagged: {n['flagged']} of {n['configs']}; the injected "
+                 f"bias found: {n['found']} of the {n['lit']} with light transport, and "
+                 f"{n['found_powered']} of the {n['powered']} whose test sees "
+                 f"{record['bias']:.1%} with {POWER:.0%} power")
     by_names: dict[str, list[str]] = {}
     for scene, names in record["left_out"].items():
         by_names.setdefault(", ".join(names), []).append(scene)

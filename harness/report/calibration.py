@@ -20,6 +20,8 @@ from harness.report.text import percent
 from renderer.fsutil import atomic_path
 
 SOURCE = Path("reports") / "calibration.json"  # where the benchmark writes by default
+# harness.bench.injected's record, in the cache root's bench folder
+INJECTED_SOURCE = "injected.json"
 
 
 def _rate(v: dict, n: int) -> str:
@@ -125,3 +127,25 @@ def _grader_rows(grader: dict | None) -> list[list[str]]:
         return []
     return [[kind, str(v["n"]), _rate(v, v["n"]), str(v["cannot tell"])]
             for kind, v in grader["kinds"].items()]
+
+
+def injected_section(source: Path) -> dict | None:
+    """The injected-bias bench's last record (harness.bench.injected) as the section's
+    table: would the report's own procedure have seen a real bias?  None without a
+    readable record."""
+    try:
+        data = json.loads(source.read_text(encoding="utf-8"))
+        rows = [[r["scene"], r["config"], r["correct"]["verdict"], r["injected"]["verdict"],
+                 str(r["injected"]["stages"]),
+                 _seen(r["correct"]["detectable_bias"]) if r["transport"] else "no transport"]
+                for r in data["rows"]]
+        return {"source": str(source), "bias": data["bias"], "preset": data["preset"],
+                "power": data["power"], "alpha": data["alpha_report"],
+                "configs_planned": data["configs_planned"], "done": data["done"],
+                "summary": data["summary"], "seconds": data["seconds"], "rows": rows}
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def _seen(bias: float | None) -> str:
+    return "> 100%" if bias is None else percent(bias, ".1f", "%")

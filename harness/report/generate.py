@@ -39,7 +39,7 @@ from harness.pipeline import SceneRun
 from harness.plan import Plan, Preset
 from harness.render_cache import RenderCache
 from harness.report.bench import run_bench
-from harness.report.calibration import calibration_section
+from harness.report.calibration import INJECTED_SOURCE, calibration_section, injected_section
 from harness.report.estimate import estimate
 from harness.report.html import write_report
 from harness.report.items import (
@@ -279,6 +279,7 @@ def generate(paths: list[Path], preset: Preset, out: Path, *, cache: Path = cach
         report["stability"] = stability_summary(scenes, preset, ctx.outputs, stability)
         lap("stability")
         report["calibration"] = calibration_section(tmp)
+        report["injected"] = injected_section(caches.bench_dir(cache) / INJECTED_SOURCE)
         report["properties"] = property_section(preset, ctx.outputs) if properties else None
         lap("properties")
         report["environment"] = envinfo.environment()
