@@ -219,12 +219,14 @@ def main(argv: list[str]) -> int:
     p.add_argument("--seed", type=limits.flag("--seed"), default=0, help="the draw's seed [0]")
     p.add_argument("--cache", type=Path, default=caches.ROOT,
                    help="cache root, the report's [.cache]")
-    p.add_argument("--json", type=Path, default=default_json(),
-                   help=f"write the record as JSON here [{default_json()}]")
+    p.add_argument("--json", type=Path,
+                   help="write the record as JSON here [bench/injected.json below --cache, "
+                   "where the report reads it]")
     args = p.parse_args(argv)
+    out = args.json or default_json(args.cache)
 
     def keep(record: dict) -> None:
-        write_text(args.json, jsonio.dumps(record, indent=2) + "\n")
+        write_text(out, jsonio.dumps(record, indent=2) + "\n")
 
     record = run(resolve_scenes(args.scenes), PRESETS[args.preset], bias=args.bias,
                  cache=args.cache, names=args.configs, per_scene=args.per_scene,
