@@ -50,7 +50,8 @@ def test_cli_writes_the_record(scene, tmp_path, capsys):
                           "--json", str(out)]) == 0
     assert json.loads(out.read_text())["rows"][0]["injected"]["verdict"] == "biased"
     assert "correct renders flagged: 0 of 1" in capsys.readouterr().out
-    section = injected_section(out)   # what the report's section shows
+    section = injected_section(out, "bench/injected.json")   # the report's section
+    assert section["source"] == "bench/injected.json" and section["folders"] == ["scenes"]
     assert section["summary"] == {"configs": 1, "flagged": 0, "lit": 1, "found": 1,
                                   "powered": 1, "found_powered": 1}
     assert section["rows"][0][:4] == ["cornell_empty", "direct_light", "consistent", "biased"]

@@ -129,17 +129,20 @@ def _grader_rows(grader: dict | None) -> list[list[str]]:
             for kind, v in grader["kinds"].items()]
 
 
-def injected_section(source: Path) -> dict | None:
+def injected_section(source: Path, display: str | None = None) -> dict | None:
     """The injected-bias bench's last record (harness.bench.injected) as the section's
     table: would the report's own procedure have seen a real bias?  None without a
-    readable record."""
+    readable record.  display: the record's path as the page names it; its scenes are
+    named by their folders, since the record need not be of this report's scenes."""
     try:
         data = json.loads(source.read_text(encoding="utf-8"))
+        folders = sorted({Path(p).parent.name or "." for p in data["scenes"]})
         rows = [[r["scene"], r["config"], r["correct"]["verdict"], r["injected"]["verdict"],
                  str(r["injected"]["stages"]),
                  _seen(r["correct"]["detectable_bias"]) if r["transport"] else "no transport"]
                 for r in data["rows"]]
-        return {"source": str(source), "bias": data["bias"], "preset": data["preset"],
+        return {"source": display or str(source), "scenes": len(data["scenes"]),
+                "folders": folders, "bias": data["bias"], "preset": data["preset"],
                 "power": data["power"], "alpha": data["alpha_report"],
                 "configs_planned": data["configs_planned"], "done": data["done"],
                 "summary": data["summary"], "seconds": data["seconds"], "rows": rows}

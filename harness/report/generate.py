@@ -279,7 +279,8 @@ def generate(paths: list[Path], preset: Preset, out: Path, *, cache: Path = cach
         report["stability"] = stability_summary(scenes, preset, ctx.outputs, stability)
         lap("stability")
         report["calibration"] = calibration_section(tmp)
-        report["injected"] = injected_section(caches.bench_dir(cache) / INJECTED_SOURCE)
+        injected = caches.bench_dir(cache) / INJECTED_SOURCE
+        report["injected"] = injected_section(injected, portable(injected))
         report["properties"] = property_section(preset, ctx.outputs) if properties else None
         lap("properties")
         report["environment"] = envinfo.environment()
