@@ -963,6 +963,11 @@ BEHAVIOUR = [
      "temporary removed", "143",
      "test_robustness.py::test_a_tool_started_with_sigint_ignored_ignores_it_and_stops_on_"
      "sigterm"),
+    ("SIGTERM or SIGINT while any tool renders a Mitsuba reference (Dr.Jit hands the "
+     "signal's exception back inside a RuntimeError; seen as a traceback from `harness.bench "
+     "injected`)", "`PROG: terminated` / `interrupted`: `harness.mitsuba.render` re-raises "
+     "the stop itself", "143 / 130",
+     "test_robustness.py::test_a_stop_inside_a_mitsuba_render_stops_as_itself"),
     ("SIGTERM while a report item runs inside Mitsuba or numba (which may turn it into an "
      "ordinary exception)", "`harness.report: terminated`, never an error record; the "
      "previous report is whole", "143",
