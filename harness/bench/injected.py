@@ -69,19 +69,12 @@ def chosen(runs: list[SceneRun], preset: Preset, names: list[str] | None,
     return out
 
 
-def _stages(cmp: Comparison) -> list[Comparison]:
-    chain = [cmp]
-    while chain[-1].confirmation is not None:
-        chain.append(chain[-1].confirmation)
-    return chain
-
-
 def outcome(cmp: Comparison, keep: np.ndarray) -> dict:
     """A judged config as the table shows it: the verdict, the stages it took, and the
     deciding stage's whole-image relative bias, smallest adjusted p and detectable bias."""
     final = cmp.final
     bias, se = final.welch.region_bias()
-    return {"verdict": cmp.verdict, "stages": len(_stages(cmp)), "spp": final.spp,
+    return {"verdict": cmp.verdict, "stages": len(cmp.stages()), "spp": final.spp,
             "relative_bias": bias, "relative_bias_se": se, "p_family": final.welch.p_family,
             "detectable_bias": final.detectable_bias(keep)}
 

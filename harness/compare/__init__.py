@@ -303,6 +303,13 @@ class Comparison:
         shift = block_sum(y, wt.block, wt.mask) / np.maximum(wt.npix, 1)
         return detectable_scale(np.where(wt.tested, shift, 0.0), wt.se, wt.alpha, wt.n_tests)
 
+    def stages(self) -> list[Comparison]:
+        """This stage and every confirmation after it, in order."""
+        chain = [self]
+        while chain[-1].confirmation is not None:
+            chain.append(chain[-1].confirmation)
+        return chain
+
     @property
     def final(self) -> Comparison:
         """The stage whose figures decide: the confirmation where one ran."""
@@ -320,9 +327,7 @@ class Comparison:
         """One paragraph: the verdict, where the disagreement is and how large, the metrics;
         with confirmation stages, what each earlier one found and what the last made of
         it."""
-        chain = [self]
-        while chain[-1].confirmation is not None:
-            chain.append(chain[-1].confirmation)
+        chain = self.stages()
         last = chain[-1]
         if last is self:
             return self._single_summary()
