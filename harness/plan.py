@@ -114,8 +114,9 @@ def bounce_name(m: int) -> str:
 class MitsubaMeaning:
     """How one Config is rendered as a Mitsuba reference.
 
-    depths: the `path` max_depth of each reference; with two entries the expected image is
-    ref(depths[0]) − ref(depths[1]) (bounce-k-only).  hittable_lights_only: render the scene
+    depths: the `path` max_depth of each path the reference traces; with two entries the
+    expected image is path(depths[0]) − path(depths[1]) (bounce-k-only), rendered as one
+    pass on one random stream (harness.mitsuba.reference).  hittable_lights_only: render the scene
     with only the lights a ray can hit (hemisphere sampling sees nothing else)."""
 
     depths: tuple[int, ...]

@@ -121,8 +121,8 @@ def test_grade_on_dask_equals_local(cluster, tmp_path):
 
 
 def _reference_tasks(cache_dir: Path, n: int) -> list[ex.Task]:
-    """n independent Mitsuba components of a small scene (one per seed)."""
-    from harness.mitsuba.reference import component_exports
+    """n independent Mitsuba reference renders of a small scene (one per seed)."""
+    from harness.mitsuba.reference import reference_export
     from renderer.camera import place
     from renderer.collada import load
     from renderer.config import Config
@@ -131,7 +131,7 @@ def _reference_tasks(cache_dir: Path, n: int) -> list[ex.Task]:
     tasks = []
     for seed in range(n):
         cfg = Config(spp=64, width=32, height=24, max_depth=2, seed=seed)
-        ((export, s, key),) = component_exports(scene, place(scene, 32, 24), cfg)
+        export, s, key = reference_export(scene, place(scene, 32, 24), cfg)
         tasks.append(ex.Task(f"seed {seed}", reference_task,
                              (export, s, key, cfg, str(cache_dir))))
     return tasks
@@ -159,10 +159,10 @@ def test_killed_worker_loses_no_task(dask_executor, tmp_path):
 
 def _race(cache_dir: str, barrier, queue) -> None:
     (task,) = _reference_tasks(Path(cache_dir), 1)
-    from harness.mitsuba.reference import render_component
+    from harness.mitsuba.reference import render_entry
 
     barrier.wait()
-    queue.put(render_component(*task.args))
+    queue.put(render_entry(*task.args))
 
 
 def test_two_processes_racing_on_one_key(tmp_path):

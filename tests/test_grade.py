@@ -691,7 +691,7 @@ def test_batch_cli_end_to_end(real, tmp_path, capsys):
     submissions timed after set-up."""
     path = _lit_scene()
     group = real(path)
-    cache = group.grader.reference.stats["cache_files"][0]
+    cache = group.grader.reference.stats["cache_file"]
     cache_dir = Path(cache).parent
     subs = tmp_path / "subs"
     subs.mkdir()

@@ -14,7 +14,7 @@ import pytest
 
 from harness import identity
 from harness.grade.calibrate import calibrate, calibration_key, replicate_seeds
-from harness.mitsuba.reference import component_exports, reference
+from harness.mitsuba.reference import reference, reference_export
 from harness.plan import reference_config
 from harness.render_cache import RenderCache
 from harness.report.outputs import OutputCache
@@ -44,8 +44,7 @@ def test_every_cache_key_ignores_where_the_scene_lies(two_copies, tmp_path):
     ours = RenderCache(tmp_path / "ours")
     assert ours.key(sa, CONFIG, camera=cam_a) == ours.key(sb, CONFIG, camera=cam_b)
     rc = reference_config(CONFIG, 16)
-    assert ([k for _, _, k in component_exports(sa, cam_a, rc)]
-            == [k for _, _, k in component_exports(sb, cam_b, rc)])
+    assert reference_export(sa, cam_a, rc)[2] == reference_export(sb, cam_b, rc)[2]
     seeds = replicate_seeds(3)
     assert calibration_key(sa, CONFIG, seeds) == calibration_key(sb, CONFIG, seeds)
     outputs = OutputCache(tmp_path / "report", {"salt": 0})

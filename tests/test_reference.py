@@ -122,32 +122,38 @@ def test_chunks_cover_spp_with_progress(box, tmp_path, monkeypatch):
     assert np.all(r.count == 8) and np.all(r.sample_variance >= 0)
 
 
-def test_one_bounce_is_a_difference_of_independent_references(box, tmp_path):
+def test_one_bounce_is_one_pass_on_one_random_stream(box, tmp_path):
+    """A bounce-only reference is path(m + 1) − path(m) per sample, on one stream: its mean
+    is the difference of two independent references', and its variance a fraction of
+    theirs (they share every vertex but the last; two independent renders add both
+    images' variances)."""
     scene, cam = box
-    cfg = CONFIG.with_(accumulate=False)
+    cfg = CONFIG.with_(accumulate=False, spp=64)
     only = hr.reference(scene, cam, cfg, cache_dir=tmp_path)
-    assert only.stats["components"] == 2 and len(only.stats["cache_files"]) == 2
-    upto2 = hr.reference(scene, cam, CONFIG, cache_dir=tmp_path)  # its first component
-    assert upto2.stats["cache"] == "hit"
-    upto1 = hr.reference(scene, cam, CONFIG.with_(max_depth=1, seed=hr.component_seed(7, 1)),
+    assert len(list(tmp_path.glob("*.exr"))) == 1
+    upto2 = hr.reference(scene, cam, cfg.with_(accumulate=True), cache_dir=tmp_path)
+    upto1 = hr.reference(scene, cam, cfg.with_(accumulate=True, max_depth=1, seed=8),
                          cache_dir=tmp_path)
-    assert upto1.stats["cache"] == "hit"  # the second component, under its own seed
-    np.testing.assert_allclose(only.mean, upto2.mean - upto1.mean, atol=1e-12)
-    np.testing.assert_allclose(only.mean_variance, upto2.mean_variance + upto1.mean_variance,
-                               rtol=1e-9, atol=1e-15)
-    assert hr.component_seed(7, 1) != 7
+    apart = upto2.mean_variance + upto1.mean_variance
+    diff = only.mean - (upto2.mean - upto1.mean)
+    z = diff.sum() / np.sqrt((only.mean_variance + apart).sum())
+    assert abs(z) < stats.norm.ppf(1 - ALPHA / 2), z
+    assert only.mean_variance.sum() < 0.5 * apart.sum()
+    assert np.all(only.mean >= -1e-6)  # the light of one bounce is never negative
     zero = hr.reference(scene, cam, CONFIG.with_(max_depth=0, accumulate=False),
                         cache_dir=tmp_path)
-    assert zero.stats["components"] == 1
+    assert "minus_cs184_max_ray_depth" not in hr.reference_export(
+        scene, cam, CONFIG.with_(max_depth=0, accumulate=False))[0].meta["integrator"]
+    assert zero.mean.max() > 0
 
 
 def test_hemisphere_reference_keeps_only_lights_rays_can_hit(tmp_path):
     """-H sees neither delta lights nor the sky light (no geometry: a miss is black)."""
     scene = small_box("all")
     cam = resized(place(scene, 800, 600), W, H)
-    (ex, _, _), = hr.component_exports(scene, cam, CONFIG.with_(hemisphere=True))
+    ex, _, _ = hr.reference_export(scene, cam, CONFIG.with_(hemisphere=True))
     assert [m["kind"] for m in ex.meta["lights"]] == ["area"]
-    (ex, _, _), = hr.component_exports(scene, cam, CONFIG)
+    ex, _, _ = hr.reference_export(scene, cam, CONFIG)
     assert len(ex.meta["lights"]) == 4
 
 
@@ -155,7 +161,7 @@ def test_cache_key_follows_what_changes_the_reference(box):
     scene, cam = box
 
     def key(cfg, s=scene):
-        return [k for _, _, k in hr.component_exports(s, cam, cfg)]
+        return hr.reference_export(s, cam, cfg)[2]
 
     base = key(CONFIG)
     assert key(CONFIG.with_(light_samples=16, roulette=0.3)) == base  # our estimator only
@@ -176,14 +182,14 @@ def test_cache_key_needs_no_live_mitsuba():
             "s = small_box('area')\n"
             "cam = resized(place(s, 800, 600), 24, 18)\n"
             "cfg = Config(spp=8, max_depth=2, width=24, height=18, seed=7)\n"
-            "print(*[k for _, _, k in hr.component_exports(s, cam, cfg)])\n"
+            "print(hr.reference_export(s, cam, cfg)[2])\n"
             "assert 'mitsuba' not in sys.modules and 'drjit' not in sys.modules\n")
     proc = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
                           text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr
     scene = small_box("area")
     cam = resized(place(scene, 800, 600), W, H)
-    assert proc.stdout.split() == [k for _, _, k in hr.component_exports(scene, cam, CONFIG)]
+    assert proc.stdout.split() == [hr.reference_export(scene, cam, CONFIG)[2]]
 
 
 # -- the moments are right: predicted variance vs variance across seeds -------------------
@@ -207,11 +213,14 @@ def _variance_z(renders: list[RenderResult], scale: np.ndarray, inflate: float =
     return float(d.mean() / (d.std(ddof=1) / np.sqrt(d.size)))
 
 
-@pytest.fixture(scope="module")
-def seed_renders(box, tmp_path_factory):
+@pytest.fixture(scope="module", params=[True, False], ids=["accumulated", "bounce_only"])
+def seed_renders(box, tmp_path_factory, request):
+    """K_SEEDS references of a config and the independent one that sets the scale: as
+    accumulated, and of only its last bounce (one pass of two depths: its moments are
+    those of the per-sample difference)."""
     scene, cam = box
     cache = tmp_path_factory.mktemp("seeds")
-    cfg = CONFIG.with_(spp=16)
+    cfg = CONFIG.with_(spp=16, accumulate=request.param)
     renders = [hr.reference(scene, cam, cfg.with_(seed=100 + i), cache_dir=cache)
                for i in range(K_SEEDS)]
     independent = hr.reference(scene, cam, cfg.with_(seed=999, spp=SCALE_SPP),
@@ -299,5 +308,5 @@ def test_joint_pass_only_where_the_exports_agree(kinds, why, tmp_path):
     assert why in export_joint_gap(scene)
     for semantics in SEMANTICS:
         cfg = CONFIG.with_(semantics=semantics)
-        assert hr.component_exports(scene, cam, cfg, joint=True) \
-            == hr.component_exports(scene, cam, cfg)
+        assert hr.reference_export(scene, cam, cfg, joint=True) \
+            == hr.reference_export(scene, cam, cfg)

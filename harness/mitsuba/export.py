@@ -264,7 +264,8 @@ def _camera_notes(scene: Scene, camera: Camera) -> list[str]:
 def build_export(scene: Scene, camera: Camera, *, max_depth: int | None = None,
                  integrator: str = "path", spp: int = 16, seed: int = 0,
                  semantics: str = PHYSICAL, accumulate: bool = True,
-                 hemisphere: bool = False, physical_too: bool = False) -> Export:
+                 hemisphere: bool = False, physical_too: bool = False,
+                 minus_depth: int | None = None) -> Export:
     """The Mitsuba scene for `scene` seen by `camera`, in memory (see `export`).
 
     Under the physical semantics the integrator is `path` ("path") or `path` with moments
@@ -273,13 +274,17 @@ def build_export(scene: Scene, camera: Camera, *, max_depth: int | None = None,
     course's estimator itself: max_depth m, only bounce m unless accumulate, hemisphere
     sampling of direct light; emissive meshes get no emitter and refraction the course's
     scale (renderer.semantics).  physical_too (course only, where `joint_gap` finds none):
-    cs184_course also gives the physical truth from the same paths."""
+    cs184_course also gives the physical truth from the same paths.  minus_depth
+    (physical "moment" only): the image is that of max_depth minus that of this CS184
+    depth, on one random stream (cs184_moment's `minus_depth`)."""
     if physical_too and (why := joint_gap(scene) if check(semantics) == COURSE
                          else "not the course truth"):
         raise ValueError(f"no joint export here: {why}")
     if integrator not in ("path", "moment"):
         raise ValueError(f"integrator must be 'path' or 'moment', not {integrator!r}")
     course = check(semantics) == COURSE
+    if minus_depth is not None and (course or integrator != "moment"):
+        raise ValueError("minus_depth needs the physical moment integrator")
     notes: list[str] = []
     plugins: set[str] = set()
     root = ET.Element("scene", version="3.0.0")
@@ -300,6 +305,8 @@ def build_export(scene: Scene, camera: Camera, *, max_depth: int | None = None,
                      type="path" if integrator == "path" else "cs184_moment")
         _sub(integ, "integer", name="max_depth", value=depth)
         _sub(integ, "boolean", name="hide_emitters", value="false")
+        if minus_depth is not None:
+            _sub(integ, "integer", name="minus_depth", value=int(minus_depth) + 1)
         if integrator == "moment":
             plugins.add("cs184_moment")
 
@@ -415,6 +422,8 @@ def build_export(scene: Scene, camera: Camera, *, max_depth: int | None = None,
     }
     if physical_too:  # only here, so that every other export keeps its digest
         meta["integrator"]["physical_too"] = True
+    if minus_depth is not None:  # likewise
+        meta["integrator"]["minus_cs184_max_ray_depth"] = int(minus_depth)
     return Export(xml, files, meta, counts)
 
 

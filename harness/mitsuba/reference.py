@@ -2,11 +2,12 @@
 
 `reference(scene, camera, config)` is the expected image of `config` on `scene` with its
 noise: the `path` integrator wrapped in cs184_moment (harness.mitsuba.plugins.moment;
-Mitsuba's own `moment` squares XYZ, not RGB), `max_depth = m + 1`, the difference of two
-renders for bounce-m-only configs (harness.plan.mitsuba_meaning), and for hemisphere
-sampling the scene with only the lights a ray can hit (`Scene.hittable_lights_only`).
+Mitsuba's own `moment` squares XYZ, not RGB), `max_depth = m + 1`, for bounce-m-only configs
+the difference of depths m + 1 and m on one random stream, in one pass (harness.plan.
+mitsuba_meaning; cs184_moment's `minus_depth`), and for hemisphere sampling the scene with
+only the lights a ray can hit (`Scene.hittable_lights_only`).
 
-Each Mitsuba render ("component") is cached on its own, keyed by a sha256 of the exported
+Each reference is one Mitsuba render, cached on its own, keyed by a sha256 of the exported
 scene (scene.xml + PLY bytes + export.json: camera, resolution and depth are in there),
 spp, seed, chunking, Mitsuba's version and variant.  Light samples, roulette and adaptive
 sampling change only *our* estimator, not the expectation, so configs that differ only in
@@ -21,8 +22,8 @@ the pass's; `path` costs 2.2× this pass per sample (MIS traces a second ray per
 the gates check the physical part against `path` (tests/test_gates.py).
 
 The moments are each RGB channel's second and the luminance's second and third (the
-reference's share of a block's skewness, harness.compare.block_skewness); a difference of
-two renders (RenderResult.minus) carries synthetic ones with the difference's third cumulant.
+reference's share of a block's skewness, harness.compare.block_skewness); a bounce-only
+pass's are those of its per-sample difference.
 
 Large spp are rendered in chunks of at most CHUNK_LANES samples (bounded memory, progress);
 chunk c uses its own seed, and the moments combine as spp-weighted means, exact because
@@ -67,12 +68,6 @@ def _seed32(*parts) -> int:
     return int.from_bytes(digest[:4], "little")
 
 
-def component_seed(seed: int, index: int) -> int:
-    """Seed of component `index` of a reference: the config's seed for the first, a
-    derived one for the second of a difference, so that the two are independent."""
-    return int(seed) if index == 0 else _seed32("component", int(seed), index)
-
-
 def chunk_plan(spp: int, width: int, height: int) -> list[int]:
     """Samples per pixel of each mi.render call."""
     per = max(1, min(int(spp), CHUNK_LANES // max(1, width * height)))
@@ -81,7 +76,7 @@ def chunk_plan(spp: int, width: int, height: int) -> list[int]:
 
 
 def cache_key(export: Export, spp: int, seed: int, width: int, height: int) -> str:
-    """sha256 naming one cached component; computable without Mitsuba running."""
+    """sha256 naming one cached reference render; computable without Mitsuba running."""
     payload = {"cache_format": CACHE_FORMAT, "export_format": EXPORT_FORMAT,
                "scene": export.digest(), "spp": int(spp), "seed": int(seed),
                "chunks": chunk_plan(spp, width, height), "mitsuba": mitsuba_version(),
@@ -89,29 +84,27 @@ def cache_key(export: Export, spp: int, seed: int, width: int, height: int) -> s
     return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
 
 
-def component_exports(scene: Scene, camera: Camera, config: Config, *, joint: bool = False
-                      ) -> list[tuple[Export, int, str]]:
-    """(export, seed, cache key) of every Mitsuba render `config` needs, in the order
-    whose first-minus-second is the expected image.  joint: where joint_gap allows, the
-    one pass that renders both truths of the config (its key is the pass's; `entry_key`
-    names the part `config` reads)."""
+def reference_export(scene: Scene, camera: Camera, config: Config, *, joint: bool = False
+                     ) -> tuple[Export, int, str]:
+    """(export, seed, cache key) of the one Mitsuba render behind `config`'s reference,
+    under the config's seed: a bounce-only one renders both depths in one pass
+    (cs184_moment's `minus_depth`).  joint: where joint_gap allows, the one pass that
+    renders both truths of the config (its key is the pass's; `entry_key` names the part
+    `config` reads)."""
+    seed = int(config.seed)
     if joint and joint_gap(scene) is None:
-        seed = component_seed(config.seed, 0)
         ex = build_export(scene, camera, max_depth=config.max_depth, integrator="moment",
                           spp=config.spp, seed=seed, semantics=COURSE,
                           accumulate=config.accumulate, hemisphere=config.hemisphere,
                           physical_too=True)
-        return [(ex, seed, cache_key(ex, config.spp, seed, camera.width, camera.height))]
-    meaning = mitsuba_meaning(config)
-    scene = reference_scene(scene, config)
-    out = []
-    for i, depth in enumerate(meaning.depths):
-        seed = component_seed(config.seed, i)
-        ex = build_export(scene, camera, max_depth=depth - 1, integrator="moment",
+    else:
+        meaning = mitsuba_meaning(config)
+        ex = build_export(reference_scene(scene, config), camera,
+                          max_depth=meaning.depths[0] - 1, integrator="moment",
                           spp=config.spp, seed=seed, semantics=config.semantics,
-                          accumulate=config.accumulate, hemisphere=config.hemisphere)
-        out.append((ex, seed, cache_key(ex, config.spp, seed, camera.width, camera.height)))
-    return out
+                          accumulate=config.accumulate, hemisphere=config.hemisphere,
+                          minus_depth=meaning.depths[1] - 1 if meaning.is_difference else None)
+    return ex, seed, cache_key(ex, config.spp, seed, camera.width, camera.height)
 
 
 def _parts(export: Export) -> tuple[str, ...] | None:
@@ -120,8 +113,8 @@ def _parts(export: Export) -> tuple[str, ...] | None:
 
 
 def entry_key(export: Export, key: str, semantics: str) -> str:
-    """The cache entry holding what `semantics` reads of the component (export, key): the
-    component's own, or the part of a joint pass."""
+    """The cache entry holding what `semantics` reads of the render (export, key): the
+    render's own, or the part of a joint pass."""
     if _parts(export) is None:
         return key
     return hashlib.sha256(f"{key}:{semantics}".encode()).hexdigest()
@@ -190,8 +183,8 @@ def render_moments(folder: Path, spp: int, seed: int, width: int, height: int,
     return [(s[:, :, i, :3], s[:, :, i, 3:6], s[:, :, i, 6:]) for i in range(parts)]
 
 
-def _component(export: Export, seed: int, key: str, config: Config, cache_dir: Path,
-               refresh: bool, progress: Progress | None) -> tuple[RenderResult, bool]:
+def _entry(export: Export, seed: int, key: str, config: Config, cache_dir: Path,
+           refresh: bool, progress: Progress | None) -> tuple[RenderResult, bool]:
     own = entry_key(export, key, config.semantics)
     path = cache_dir / f"{own}.exr"
     entry = None if refresh else read_entry(path, own)
@@ -228,36 +221,36 @@ def _component(export: Export, seed: int, key: str, config: Config, cache_dir: P
     return result, hit
 
 
-def render_component(export: Export, seed: int, key: str, config: Config,
-                     cache_dir: str | Path) -> bool:
-    """Make sure one component (from `component_exports`) is in the cache: the task unit
-    of harness.executor, needing no live mi.Scene to be sent.  True when it rendered."""
-    return not _component(export, seed, key, config, Path(cache_dir), False, None)[1]
+def render_entry(export: Export, seed: int, key: str, config: Config,
+                 cache_dir: str | Path) -> bool:
+    """Make sure one reference render (from `reference_export`) is in the cache: the task
+    unit of harness.executor, needing no live mi.Scene to be sent.  True when it rendered."""
+    return not _entry(export, seed, key, config, Path(cache_dir), False, None)[1]
 
 
 def reference_task(export: Export, seed: int, key: str, config: Config,
                    cache_dir: str) -> str:
-    """One component into the reference cache (an executor task); returns its key."""
+    """One reference render into the cache (an executor task); returns its key."""
     threads = worker_threads()
     if threads:
         import drjit  # deferred with Mitsuba: only a worker that renders loads it
 
         import_mitsuba()  # sets up Dr.Jit's LLVM first
         drjit.set_thread_count(threads)
-    render_component(export, seed, key, config, Path(cache_dir))
+    render_entry(export, seed, key, config, Path(cache_dir))
     return key
 
 
 def reference_tasks(plan: Planner, label: str, scene: Scene, camera: Camera, config: Config,
                     cache_dir: Path, *, joint: bool = False) -> None:
-    """Add to `plan` a task for every component of `config`'s reference not yet cached
+    """Add to `plan` the task of rendering `config`'s reference when it is not yet cached
     (a joint pass once, whichever truth asks for it)."""
-    for export, seed, key in component_exports(scene, camera, config, joint=joint):
-        both = ", both truths" if _parts(export) else ""
-        own = entry_key(export, key, config.semantics)
-        plan.add(key, (Path(cache_dir) / f"{own}.exr").is_file(),
-                 Task(f"{label} (Mitsuba {config.spp} spp{both})", reference_task,
-                      (export, seed, key, config, str(cache_dir))))
+    export, seed, key = reference_export(scene, camera, config, joint=joint)
+    both = ", both truths" if _parts(export) else ""
+    own = entry_key(export, key, config.semantics)
+    plan.add(key, (Path(cache_dir) / f"{own}.exr").is_file(),
+             Task(f"{label} (Mitsuba {config.spp} spp{both})", reference_task,
+                  (export, seed, key, config, str(cache_dir))))
 
 
 def reference(scene: Scene, camera: Camera, config: Config, *,
@@ -265,24 +258,15 @@ def reference(scene: Scene, camera: Camera, config: Config, *,
               progress: Progress | None = None, joint: bool = False) -> RenderResult:
     """The Mitsuba reference of `config`: mean and per-pixel moments at config.spp.
     joint: from the pass that renders both truths, where the scene allows
-    (`component_exports`).
+    (`reference_export`).
 
-    stats: "cache" ("hit" when nothing was rendered), "seconds" (Mitsuba render time of
-    the components, as measured when they were rendered), "cache_files", "variant"."""
+    stats: "cache" ("hit" when nothing was rendered), "seconds" (Mitsuba render time, as
+    measured when it was rendered), "cache_file", "variant"."""
     if (camera.width, camera.height) != (config.width, config.height):
         raise ValueError(f"camera is {camera.width}×{camera.height}, config says "
                          f"{config.width}×{config.height}")
-    cache_dir = Path(cache_dir)
-    parts = [_component(ex, seed, key, config, cache_dir, refresh, progress)
-             for ex, seed, key in component_exports(scene, camera, config, joint=joint)]
-    result = parts[0][0] if len(parts) == 1 else parts[0][0].minus(parts[1][0])
-    result.stats = {
-        "seconds": float(sum(r.stats["seconds"] for r, _ in parts)),
-        "cache": "hit" if all(hit for _, hit in parts) else "miss",
-        "cache_files": [r.stats["cache_file"] for r, _ in parts],
-        "variant": parts[0][0].stats["variant"],
-        "spp": config.spp,
-        "renderer": "mitsuba " + mitsuba_version(),
-        "components": len(parts),
-    }
+    export, seed, key = reference_export(scene, camera, config, joint=joint)
+    result, hit = _entry(export, seed, key, config, Path(cache_dir), refresh, progress)
+    result.stats = {**result.stats, "cache": "hit" if hit else "miss", "spp": config.spp,
+                    "renderer": "mitsuba " + mitsuba_version()}
     return result

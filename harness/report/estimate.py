@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from harness.compare import compare
-from harness.mitsuba.reference import component_exports, reference
+from harness.mitsuba.reference import reference, reference_export
 from harness.pipeline import SceneRun
 from harness.plan import Preset, mitsuba_meaning, reference_config
 from harness.report.bench import bench_key, bench_scenes
@@ -109,7 +109,8 @@ def ours_seconds(config: Config, cost: Cost, shape: SceneShape, *,
 
 
 def mitsuba_seconds(config: Config, cost: Cost, shape: SceneShape) -> float:
-    """Seconds of the Mitsuba renders behind `config` (a reference config)."""
+    """Seconds of the Mitsuba render behind `config` (a reference config; a bounce-only
+    pass traces the paths of both its depths)."""
     samples = config.width * config.height * config.spp
     return sum(cost.seconds(samples, mitsuba_work(d - 1, shape))
                for d in mitsuba_meaning(config).depths)
@@ -194,8 +195,8 @@ def _reference_missing(work: SceneWork, ctx: Context) -> list:
             if ident in seen:
                 continue
             seen.add(ident)
-            keys = component_exports(work.run.scene, work.run.camera(rc), rc)
-            if not all((ctx.ref_cache / f"{key}.exr").is_file() for _, _, key in keys):
+            _, _, key = reference_export(work.run.scene, work.run.camera(rc), rc)
+            if not (ctx.ref_cache / f"{key}.exr").is_file():
                 missing.append(rc)
     return missing
 

@@ -185,8 +185,7 @@ def config_item(ctx: Context, work_run: SceneRun, slug: str, planned: Planned) -
                      "relmse_corrected": _finite(relmse_against(out.ours, out.ref))},
             "mitsuba": {"seconds": out.ref.stats.get("seconds"),
                         "cache": out.ref.stats.get("cache"),
-                        "spp": out.ref.stats.get("spp"),
-                        "components": out.ref.stats.get("components", 1)},
+                        "spp": out.ref.stats.get("spp")},
             "images": {k: _rel(ctx, Path(v)) for k, v in images.items()},
         })
         if cfg.adaptive:
