@@ -26,7 +26,7 @@ class CS184Moment(mi.SamplingIntegrator):
     same random numbers.  Both are unbiased whatever they draw, so their difference is
     unbiased for the difference of the expectations; and `path` draws its numbers vertex by
     vertex, so the two share every vertex before the last and the sample is just the light
-    of the last bounces, with the variance of that light alone.  Two independent renders
+    of the last bounce, with the variance of that light alone.  Two independent renders
     would give the same mean with the variance of both whole images added: on the course's
     CBspheres_lambertian `-m 5 -o 0` (128×96, 256 spp) 600× our own render's."""
 
