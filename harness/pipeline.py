@@ -133,7 +133,8 @@ def transport_lit(config: Config, ref_mean: np.ndarray, keep: np.ndarray) -> boo
 
 def judge(run: SceneRun, config: Config, ref_spp: int, ours: Callable[[Config], RenderResult],
           *, block: int, alpha: float, cache_dir: Path = DEFAULT_CACHE,
-          refresh: bool = False) -> tuple[RenderResult, RenderResult, Comparison]:
+          refresh: bool = False, target_bias: float | None = None
+          ) -> tuple[RenderResult, RenderResult, Comparison]:
     """The staged test of `ours` (a function rendering a config) against the reference:
     our render of `config`, its reference, their comparison, whose verdict is the whole
     procedure's.
@@ -150,20 +151,35 @@ def judge(run: SceneRun, config: Config, ref_spp: int, ours: Callable[[Config], 
     CBspheres_microfacet_al_ag `-m 2` came out `cannot tell` in 2 of 8 trials).  Every
     stage's block p-values allow for our estimator's skewness
     (harness.stats.skew_corrected_pvalue): at the |t| a family-wise test needs, even that
-    quarter multiplies the tail several times.  The last stage decides: `consistent` if it
-    does not reject, `biased` if it rejects in a block whose mean is near enough to normal
-    (harness.compare.SKEW_MAX), `cannot tell` if every block it rejects is too skewed, or if
-    the next stage would pass CONFIRM_BUDGET samples.  Each stage is a valid level-α test on
-    its own, so the procedure's false-alarm rate is at most its last stage's: P(all reject)
-    ≤ P(last rejects) ≤ α, whatever the earlier ones do; a real bias passes them all (each
-    has more samples than the one before)."""
+    quarter multiplies the tail several times.
+
+    target_bias (Preset.target_bias): a stage that does not reject but whose test cannot
+    see a transport-only bias of that size with stats.POWER (Comparison.detectable_bias,
+    outside the pixels that see a light: `sees_a_light`) goes on to the next stage too,
+    where the config has such light (`transport_lit`); it is marked `underpowered`.
+
+    The last stage run decides: `consistent` if it does not reject, `biased` if it rejects
+    in a block whose mean is near enough to normal (harness.compare.SKEW_MAX), `cannot
+    tell` if every block it rejects is too skewed, or if it rejects and the next stage
+    would pass CONFIRM_BUDGET samples.  A stage that rejects always goes on while it can,
+    so `biased` needs the stage after CONFIRM_STAGES confirmations to reject; each stage is
+    a valid level-α test on its own and has seeds of its own, so the procedure's
+    false-alarm rate is at most α, whatever the earlier stages do and whether they ran for
+    a rejection or for power.  A real bias passes them all (each has more samples than the
+    one before)."""
     test = ours(config)
     ref = render_reference(run, config, ref_spp, cache_dir=cache_dir, refresh=refresh)
     first = compare(test, ref, block=block, alpha=alpha, stopped=config.adaptive)
+    keep = None if target_bias is None else sees_a_light(run, config, cache_dir)
     stage, cfg = first, config
     for _ in range(CONFIRM_STAGES):
         if not stage.welch.reject:
-            break   # consistent: nothing to confirm
+            if keep is None or not transport_lit(config, stage.ref_mean, keep):
+                break   # consistent: nothing to confirm
+            seen = stage.detectable_bias(keep)
+            if seen is not None and seen <= target_bias:
+                break   # consistent, and the test could have seen the target bias
+            stage.underpowered = {"detectable_bias": seen, "target_bias": target_bias}
         cfg = confirm_config(cfg)
         spp = ref_spp * CONFIRM_FACTOR
         if cfg.width * cfg.height * (cfg.spp + spp) > CONFIRM_BUDGET:
@@ -183,5 +199,5 @@ def run_config(run: SceneRun, planned: Planned, preset: Preset, *,
     ours, ref, comparison = judge(
         run, planned.config, preset.ref_spp, lambda cfg: render_ours(run, cfg, ours_cache),
         block=preset.block, alpha=preset.alpha if alpha is None else alpha,
-        cache_dir=cache_dir, refresh=refresh)
+        cache_dir=cache_dir, refresh=refresh, target_bias=preset.target_bias)
     return Outcome(planned, ours, ref, comparison)

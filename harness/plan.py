@@ -14,8 +14,9 @@ for each family it leaves out, the reason, so the report can say why it is not t
 config's name says its family (`FAMILIES`): the report's labels and its left-out reasons
 are read from that one table.
 
-A `Preset` fixes a whole comparison run: resolution, spp on both sides, block size, α and
-the view whose field of view the camera takes.
+A `Preset` fixes a whole comparison run: resolution, spp on both sides, block size, α,
+the view whose field of view the camera takes and the bias a `consistent` must have been
+able to see.
 """
 
 from __future__ import annotations
@@ -216,7 +217,12 @@ def grade_block(width: int, height: int) -> int:
 class Preset:
     """name; image size; our spp; the reference's spp (more: a sharper test); Welch block
     size in pixels; family-wise α of one comparison; view: the -r W H whose field of view
-    the camera takes (None: width × height itself).
+    the camera takes (None: width × height itself); target_bias: the transport-only bias
+    a stage's test must see with stats.POWER for its `consistent` to stand, or the next
+    stage runs as after a rejection (harness.pipeline.judge; None: a stage that does not
+    reject decides).  No preset sets one: the report's `--target-bias` does.  At 3% the
+    bundled quick report took more than twice its 10-minute cold budget
+    (docs/measurements.md).
 
     The binary's field of view narrows with -r (docs/design.md, "Field of view"): at 96×72
     it is a 6° crop of the scene.  With view = (480, 360) a small preset shows what
@@ -245,6 +251,7 @@ class Preset:
     block: int = 8
     alpha: float = 0.01
     view: tuple[int, int] | None = None
+    target_bias: float | None = None
 
     def base(self, seed: int = 0) -> Config:
         return Config(spp=self.spp, light_samples=1, width=self.width, height=self.height,

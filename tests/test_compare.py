@@ -563,6 +563,27 @@ def test_the_last_of_several_stages_decides():
     assert first.verdict == "biased" and "Confirmed" in first.summary()
 
 
+def test_an_underpowered_stage_defers_to_the_next():
+    """A stage that did not reject but could not see the target bias (marked underpowered
+    by harness.pipeline.judge) takes its next stage's verdict, and the paragraph says why
+    that stage ran."""
+    mu = gradient(32, 32)
+    ref = render(mu, 1024, 1)
+    first = compare.compare(render(mu, 64, 2), ref, block=8)
+    assert first.verdict == "consistent"
+    first.underpowered = {"detectable_bias": 0.08, "target_bias": 0.03}
+    second = render(mu, 1024, 3)
+    first.confirmation = compare.compare(
+        RenderResult(second.sum * 0.9, second.sum_sq * 0.81, second.count), ref, block=8)
+    assert first.verdict == "biased"
+    text = first.summary()
+    assert "short of the 3%" in text and "8.0%" in text and "Confirmed" not in text
+    first.confirmation = compare.compare(second, ref, block=8)
+    assert first.verdict == "consistent"
+    assert first.summary().startswith("CONSISTENT after more samples")
+    assert first.to_dict()["underpowered"] == {"detectable_bias": 0.08, "target_bias": 0.03}
+
+
 def _normal_render(mu: np.ndarray, spp: int, rng) -> RenderResult:
     x = mu[..., None] * (1.0 + 0.5 * rng.standard_normal(mu.shape + (spp,)))
     s = np.repeat(x[..., None], 3, axis=-1)

@@ -3,6 +3,7 @@ procedure at its own α passes a correct render and flags one with a transport b
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import pytest
@@ -32,6 +33,25 @@ def test_a_correct_render_passes_and_an_injected_bias_is_found(scene, tmp_path):
     n = record["configs_planned"]
     assert record["alpha_config"] == pytest.approx(1 - (1 - 0.01) ** (1 / n))
     assert "found: 1 of the 1 with light transport, and 1 of the 1" in injected.table(record)
+
+
+def test_a_stage_short_of_the_target_bias_goes_on(scene, tmp_path):
+    """Preset.target_bias (harness.pipeline.judge): at `tiny` one stage of `direct_light`
+    sees 3.1% and misses a 2% transport bias; asked to see 1%, a stage that does not reject
+    but sees less goes on, so the correct render is `consistent` after 2 stages (the first
+    marked underpowered) and the 2% bias is found after 3."""
+    def judged(target):
+        preset = dataclasses.replace(PRESETS["tiny"], target_bias=target)
+        return injected.run([scene], preset, bias=0.02, cache=tmp_path,
+                            names=["direct_light"], progress=lambda _: None)["rows"][0]
+
+    alone = judged(None)
+    assert alone["correct"]["stages"] == 1 and alone["correct"]["detectable_bias"] > 0.02
+    assert alone["injected"]["verdict"] == "consistent"   # missed: one stage cannot see it
+    powered = judged(0.01)
+    assert powered["correct"]["verdict"] == "consistent" and powered["correct"]["stages"] == 2
+    assert powered["correct"]["detectable_bias"] <= 0.01
+    assert powered["injected"]["verdict"] == "biased" and powered["injected"]["stages"] == 3
 
 
 def test_per_scene_draws_that_many(scene):

@@ -11,14 +11,16 @@ alone: harness.bench.calibration.transport_scaled).  A correct renderer should c
 
 The injected render of every stage is the correct one scaled, so after a report the first
 stage renders nothing; a rejection is confirmed at CONFIRM_FACTOR and CONFIRM_FACTOR² × the
-samples under fresh seeds, as in the report, and those renders are what this costs (about
-a minute of CPU a config at the quick preset).  They go through the report's caches, so
-an interrupted run picks up where it stopped.  A config that renders emission only
-(`-m 0`) has no transport to bias; it is left out, and the table says so.
+samples under fresh seeds, as in the report, and so is a `consistent` whose test cannot see
+the preset's target bias (Preset.target_bias); those renders are what this costs.  They
+go through the report's caches, so an interrupted run picks up where it stopped.  A config
+that renders emission only (`-m 0`) has no transport to bias; it is left out, and the
+table says so.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Callable
@@ -102,7 +104,8 @@ def run(paths: list[Path], preset: Preset, *, bias: float, cache: Path,
     rows: list[dict] = []
 
     def record(done: bool) -> dict:
-        return {"preset": preset.name, "bias": bias, "alpha_report": preset.alpha,
+        return {"preset": preset.name, "target_bias": preset.target_bias,
+                "bias": bias, "alpha_report": preset.alpha,
                 "alpha_config": alpha, "configs_planned": n_configs,
                 "scenes": [str(p) for p in paths], "seed": seed, "per_scene": per_scene,
                 "chosen": len(pairs), "done": done, "power": POWER,
@@ -124,7 +127,7 @@ def run(paths: list[Path], preset: Preset, *, bias: float, cache: Path,
         row = {"scene": scene.name, "config": planned.name, "args": str(cfg)}
         for side, fn in (("correct", ours), ("injected", injected)):
             judged = judge(scene, cfg, preset.ref_spp, fn, block=preset.block, alpha=alpha,
-                           cache_dir=ref_cache)[2]
+                           cache_dir=ref_cache, target_bias=preset.target_bias)[2]
             row[side] = outcome(judged, keep)
         # hemisphere sampling never finds a delta light: then nothing is lit by transport
         row["transport"] = transport_lit(cfg, judged.ref_mean, keep)
@@ -165,7 +168,9 @@ def table(record: dict) -> str:
     lines = [f"injected-bias bench: {len(rows)} configs{cut} at the {record['preset']} preset, "
              f"a {record['bias']:.1%} transport bias, α = {record['alpha_report']:g} over "
              f"the {record['configs_planned']} planned configs (per config "
-             f"{record['alpha_config']:.2g})",
+             f"{record['alpha_config']:.2g})"
+             + (f"; a stage short of {record['target_bias']:.1%} goes on"
+                if record.get("target_bias") else ""),
              f"  {'scene':<28} {'config':<20} {'correct':<12} {'injected':<12} stages  "
              f"{POWER:.0%}-power bias   whole-image bias seen (injected)"]
     for r in rows:
@@ -207,6 +212,8 @@ def main(argv: list[str]) -> int:
     p.add_argument("--configs", nargs="+", metavar="NAME",
                    help="only these planned configs (default: every one that renders "
                    "more than emission)")
+    p.add_argument("--target-bias", type=limits.flag("--alpha"), metavar="B",
+                   help="as the report's --target-bias: a stage short of B goes on")
     p.add_argument("--per-scene", type=limits.flag("--trials"), metavar="K",
                    help="K configs of each scene drawn at random (default: all)")
     p.add_argument("--seed", type=limits.flag("--seed"), default=0, help="the draw's seed [0]")
@@ -221,7 +228,8 @@ def main(argv: list[str]) -> int:
     def keep(record: dict) -> None:
         write_text(out, jsonio.dumps(record, indent=2) + "\n")
 
-    record = run(resolve_scenes(args.scenes), PRESETS[args.preset], bias=args.bias,
+    preset = dataclasses.replace(PRESETS[args.preset], target_bias=args.target_bias)
+    record = run(resolve_scenes(args.scenes), preset, bias=args.bias,
                  cache=args.cache, names=args.configs, per_scene=args.per_scene,
                  seed=args.seed, keep_record=keep)
     print(table(record))

@@ -42,7 +42,14 @@ from matplotlib.patches import Rectangle
 from skimage.metrics import structural_similarity
 
 from harness.plan import CONFIRM_FACTOR
-from harness.stats import BlockTest, VarianceTerm, block_sum, block_test, detectable_scale
+from harness.stats import (
+    POWER,
+    BlockTest,
+    VarianceTerm,
+    block_sum,
+    block_test,
+    detectable_scale,
+)
 from renderer.fsutil import atomic_path
 from renderer.imageio import tonemap_cs184
 from renderer.result import RenderResult
@@ -244,22 +251,25 @@ class Comparison:
     stopped: bool = False  # pixels weighted by their sample counts (see welch_blocks)
     spp: int = 0           # the test render's largest sample count
     skewness: np.ndarray | None = field(default=None, repr=False)  # block_skewness
-    # The next stage of harness.pipeline.judge, when this test rejected: the same
+    # The next stage of harness.pipeline.judge, when this test rejected or could not see
+    # the target bias (underpowered: {"detectable_bias", "target_bias"}): the same
     # comparison at more samples under fresh seeds; or, where that stage was beyond the
     # sample budget, the spp it would have needed (over_budget).
     confirmation: Comparison | None = None
     over_budget: int | None = None
+    underpowered: dict | None = None
 
     @property
     def verdict(self) -> str:
-        """`consistent` unless the test rejects.  A rejection is `biased` only when its
-        confirmation (if one was run) says so; without one, when some rejected block's
-        mean is near enough to normal for the test to hold (|skewness| ≤ SKEW_MAX);
-        otherwise `cannot tell`, with the spp that would decide (`needed_spp`)."""
-        if not self.welch.reject:
-            return "consistent"
+        """The next stage's verdict where one ran (after a rejection, or for power);
+        otherwise `consistent` unless the test rejects.  A rejection without a next stage is
+        `biased` when some rejected block's mean is near enough to normal for the test to
+        hold (|skewness| ≤ SKEW_MAX); otherwise `cannot tell`, with the spp that would
+        decide (`needed_spp`)."""
         if self.confirmation is not None:
             return self.confirmation.verdict
+        if not self.welch.reject:
+            return "consistent"
         return "cannot tell" if self.needed_spp is not None else "biased"
 
     @property
@@ -331,18 +341,31 @@ class Comparison:
         last = chain[-1]
         if last is self:
             return self._single_summary()
-        history = "; ".join(
-            f"at {c.spp} spp {int(c.welch.rejected.sum())} of {c.welch.n_tests} tests "
-            f"rejected (smallest adjusted p = {c.welch.p_family:.2g})" for c in chain[:-1])
+        history = "; ".join(c._history() for c in chain[:-1])
+        rejected = any(c.welch.reject for c in chain[:-1])
         if last.verdict == "consistent":
-            return (f"CONSISTENT after confirmation: {history}, but re-tested at {last.spp} "
-                    f"spp under fresh seeds nothing rejects (smallest adjusted p = "
-                    f"{last.welch.p_family:.2g}): the earlier rejections were the noise of a "
-                    f"heavy-tailed estimator, not a bias. {last._stage_summary(verdict=False)}")
+            why = (": the earlier rejections were the noise of a heavy-tailed estimator, not "
+                   "a bias" if rejected else "")
+            return (f"CONSISTENT after {'confirmation' if rejected else 'more samples'}: "
+                    f"{history}; re-tested at {last.spp} spp under fresh seeds, nothing "
+                    f"rejects (smallest adjusted p = {last.welch.p_family:.2g}){why}. "
+                    f"{last._stage_summary(verdict=False)}")
         if last.verdict == "cannot tell":
             return f"{last._single_summary()} (Before that, {history}.)"
-        return (f"{last._stage_summary()} Confirmed: {history}, and this test, at "
-                f"{last.spp} spp under fresh seeds, rejects too.")
+        return (f"{last._stage_summary()} {'Confirmed' if rejected else 'Before that'}: "
+                f"{history}, and this test, at {last.spp} spp under fresh seeds, rejects.")
+
+    def _history(self) -> str:
+        """What this stage found, as the summary of a later one tells it."""
+        if self.welch.reject:
+            return (f"at {self.spp} spp {int(self.welch.rejected.sum())} of "
+                    f"{self.welch.n_tests} tests rejected (smallest adjusted p = "
+                    f"{self.welch.p_family:.2g})")
+        seen = self.underpowered["detectable_bias"] if self.underpowered else None
+        could = (f"{seen:.1%}" if seen is not None else "not even 100%")
+        target = self.underpowered["target_bias"] if self.underpowered else 0.0
+        return (f"at {self.spp} spp nothing rejected, but that test sees a transport bias "
+                f"of {could} with {POWER:.0%} power, short of the {target:.0%} it must see")
 
     def _single_summary(self) -> str:
         """This stage's paragraph, as if it were the only one."""
@@ -405,6 +428,7 @@ class Comparison:
                 "metrics": dict(self.metrics), "spp": self.spp,
                 "confirmation": (self.confirmation.to_dict()
                                  if self.confirmation is not None else None),
+                "underpowered": self.underpowered,
                 "needed_spp": self.needed_spp,
                 "max_block_skewness": (float(np.abs(self.skewness).max())
                                        if self.skewness is not None else None)}

@@ -491,9 +491,17 @@ def export(scene: Scene, camera: Camera, folder: str | os.PathLike, *,
 
 
 def load_export(folder: str | os.PathLike):
-    """Load an exported folder into a live mi.Scene."""
+    """Load an exported folder into a live mi.Scene, on this thread.
+
+    Not in parallel: twice in long runs (2026-12-24: the report and the injected bench,
+    after many renders) a load failed in the parser with `basic_string::_M_create` while
+    instantiating a built-in plugin (a sampler, a directional emitter), the mark of a
+    corrupted heap; cs184_moment's one-stream pass instantiates two nested `path`
+    integrators from inside the parser.  300 loads in a loop did not reproduce it, so the
+    cause is not known; loading serially takes the parser's worker threads out of it, and
+    a load took 2 ms either way on the largest cached export."""
     mi = import_mitsuba()
-    return mi.load_file(str(Path(folder) / "scene.xml"))
+    return mi.load_file(str(Path(folder) / "scene.xml"), parallel=False)
 
 
 def load_scene(scene: Scene, camera: Camera, **options):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 from pathlib import Path
 
@@ -12,7 +13,7 @@ from harness.executor import from_args
 from harness.plan import PRESETS
 from harness.report.generate import default_out, generate, portable, resolve_scenes
 from harness.report.text import duration
-from renderer import fsutil
+from renderer import fsutil, limits
 from renderer.cli import ArgumentParser, run_cli
 from renderer.errors import printable
 
@@ -40,13 +41,18 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
                     help="leave out the hypothesis intersection properties")
     ap.add_argument("--configs", nargs="+", metavar="NAME",
                     help="only these planned configs (e.g. direct_light depth_5)")
+    ap.add_argument("--target-bias", type=limits.flag("--alpha"), metavar="B",
+                    help="a stage that does not reject but cannot see a transport bias B "
+                    "(a fraction) with 90%% power goes on to the next stage, as a "
+                    "rejection does (more samples; default: it decides)")
     add_executor_arguments(ap)
     return ap.parse_args(argv)
 
 
 def main(argv: list[str]) -> int:
     args = parse_args(argv)
-    preset = PRESETS[args.preset or "quick"]
+    preset = dataclasses.replace(PRESETS[args.preset or "quick"],
+                                 target_bias=args.target_bias)
     paths = resolve_scenes(args.scenes)
     out = fsutil.output_folder(args.out or default_out(preset, args.scenes), "--out")
     # the report replaces `out` as a whole: nothing it reads may lie inside

@@ -203,6 +203,9 @@ def config_item(ctx: Context, work_run: SceneRun, slug: str, planned: Planned) -
                            "power": POWER,
                            "preset": ctx.preset.name, "ref_spp": ctx.preset.ref_spp,
                            "block": ctx.preset.block, "alpha": ctx.alpha,
+                           # only when set, so that a run without keeps its outputs
+                           **({"target_bias": ctx.preset.target_bias}
+                              if ctx.preset.target_bias else {}),
                            **ctx.digests(work_run, planned.config)})
     return Item(planned.name, _guarded(run, base), key,
                 [(planned.config, "radiance")],

@@ -43,7 +43,7 @@ class CS184Moment(mi.SamplingIntegrator):
             "max_depth": depth,
             "rr_depth": int(props.get("rr_depth", 5)),
             "hide_emitters": bool(props.get("hide_emitters", False)),
-        })
+        }, parallel=False)  # nested in the scene's own parse (export.load_export)
 
     def sample(self, scene, sampler, ray, medium=None, active=True):
         twin = None if self.minus is None else sampler.clone()
