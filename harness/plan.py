@@ -221,7 +221,7 @@ class Preset:
     a stage's test must see with stats.POWER for its `consistent` to stand, or the next
     stage runs as after a rejection (harness.pipeline.judge; None: a stage that does not
     reject decides).  No preset sets one: the report's `--target-bias` does.  At 3% the
-    bundled quick report took more than twice its 10-minute cold budget
+    bundled quick report's cold run took 30 min 12 s, against its 10-minute budget
     (docs/measurements.md).
 
     The binary's field of view narrows with -r (docs/design.md, "Field of view"): at 96×72
