@@ -361,9 +361,9 @@ class Comparison:
             return (f"at {self.spp} spp {int(self.welch.rejected.sum())} of "
                     f"{self.welch.n_tests} tests rejected (smallest adjusted p = "
                     f"{self.welch.p_family:.2g})")
-        seen = self.underpowered["detectable_bias"] if self.underpowered else None
-        could = (f"{seen:.1%}" if seen is not None else "not even 100%")
-        target = self.underpowered["target_bias"] if self.underpowered else 0.0
+        # a stage that did not reject has a next stage only when judge marked it short
+        seen, target = self.underpowered["detectable_bias"], self.underpowered["target_bias"]
+        could = f"{seen:.1%}" if seen is not None else "not even 100%"
         return (f"at {self.spp} spp nothing rejected, but that test sees a transport bias "
                 f"of {could} with {POWER:.0%} power, short of the {target:.0%} it must see")
 
