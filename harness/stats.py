@@ -55,8 +55,8 @@ def block_sum(x: np.ndarray, block: int, mask: np.ndarray | None = None) -> np.n
         x = np.where(mask.reshape(mask.shape + (1,) * (x.ndim - 2)), x, 0.0)
     h, w = x.shape[:2]
     hb, wb = block_grid((h, w), block)
-    pad = [(0, hb * block - h), (0, wb * block - w)] + [(0, 0)] * (x.ndim - 2)
-    x = np.pad(x, pad)
+    if (hb * block, wb * block) != (h, w):
+        x = np.pad(x, [(0, hb * block - h), (0, wb * block - w)] + [(0, 0)] * (x.ndim - 2))
     return x.reshape(hb, block, wb, block, *x.shape[2:]).sum(axis=(1, 3))
 
 

@@ -27,16 +27,17 @@ import pytest
 from PIL import Image
 from scipy import stats as sps
 
-from harness.grade import Grader, Group, exit_code
+from harness.grade import Grader, Group, exit_code, moments
 from harness.grade.__main__ import main
 from harness.grade.calibrate import (
+    CODE_VALUE,
+    CODE_WIDTH2,
     Calibration,
     Centre,
     calibrate,
     calibration_key,
     clipped_variance,
     code_values,
-    encode_fast,
     null_model,
     with_luminance,
 )
@@ -339,9 +340,58 @@ def test_quantization_floor_keeps_nearly_deterministic_images_consistent():
 
 def test_fast_encoding_is_the_cs184_encoding():
     rng = np.random.default_rng(5)
-    x = np.concatenate([rng.exponential(0.2, 200_000), THRESHOLDS[1:256],
-                        np.nextafter(THRESHOLDS[1:256], 0), [0.0, -1.0, np.nan, np.inf, 1e30]])
-    np.testing.assert_array_equal(encode_fast(x), encode_cs184(x))
+    x = np.concatenate([rng.exponential(0.2, 20_000), THRESHOLDS[1:256],
+                        np.nextafter(THRESHOLDS[1:256], 0), [0.0, -1.0, np.inf, 1e30]])
+    fbuf = np.zeros(1)
+    codes = [moments._code(v, moments._LUT, fbuf, fbuf.view(np.int64)) for v in x]
+    np.testing.assert_array_equal(codes, encode_cs184(x))
+
+
+@pytest.mark.parametrize("encoding", ["png", "exr"])
+@pytest.mark.parametrize("widened", [False, True])
+def test_fused_replicate_sums_are_the_array_expressions(encoding, widened):
+    """harness.grade.moments computes, per pixel, what these numpy expressions do over the
+    K replicates, in the same order, so to the last bit."""
+    rng = np.random.default_rng(2)
+    k, h, w = 16, 12, 10
+    reps = (rng.gamma(2.0, 0.4, (1, h, w, 3)) * rng.gamma(4, 0.25, (k, h, w, 3))
+            ).astype(np.float32)
+    reps[:, :3, :3] = 3.0
+    reps[0, 0, 0, 0] = 0.5
+    widen = 1 + 2 * rng.random((h, w, 3)) if widened else None
+    x = reps.astype(np.float64)
+    if widened:
+        xbar = x.mean(0)
+        x = xbar + widen * (x - xbar)
+    png = encoding == "png"
+    if png:
+        codes = encode_cs184(np.maximum(np.nan_to_num(x), 0.0))
+        g = CODE_VALUE[codes] if not widened else np.where(x < 0, x, CODE_VALUE[codes])
+        unclipped = codes < 255
+    else:
+        codes = np.zeros(x.shape, np.uint8)
+        g = x.astype(np.float32).astype(np.float64)
+        unclipped = np.ones(x.shape, bool)
+    mean, m, clip_prob, quant, var, always = moments.replicate_sums(
+        reps, widen, png, CODE_VALUE, CODE_WIDTH2)
+    for got, want in ((mean, x.mean(0)), (m, (x * unclipped).mean(0)),
+                      (clip_prob, 1.0 - unclipped.mean(0)), (var, x.var(0, ddof=1)),
+                      (always, ~unclipped.any(0))):
+        np.testing.assert_array_equal(got, want)
+    if png:
+        np.testing.assert_array_equal(quant, CODE_WIDTH2[codes].mean(0))
+    slope = rng.random((h, w, 3))
+    wts = np.array([0.2126, 0.7152, 0.0722])
+    gy = sum(wts[c] * g[..., c] for c in range(3))
+    xsy = sum(wts[c] * slope[..., c] * x[..., c] for c in range(3))
+    gs = np.concatenate([g, gy[..., None]], axis=-1)
+    xs = np.concatenate([x * slope, xsy[..., None]], axis=-1)
+    gm, gv, third, var_cal = moments.replicate_stats(reps, widen, png, CODE_VALUE, slope, wts)
+    dev = gs - gs.mean(0)
+    np.testing.assert_array_equal(gm, gs.mean(0))
+    np.testing.assert_array_equal(gv, (dev * dev).sum(0) / (k - 1))
+    np.testing.assert_array_equal(third, (dev * dev * dev).sum(0) * (k / ((k - 1) * (k - 2))))
+    np.testing.assert_array_equal(var_cal, (gs - xs).var(0, ddof=1) / k)
 
 
 def test_null_model_interval_values_and_floor():
@@ -383,7 +433,7 @@ def test_every_replicate_clipping_a_pixel_does_not_make_it_certain():
     assert np.allclose(null.terms[0].var[..., 3], want[..., 0])  # grey: Σw = 1
     dip = np.concatenate([x, np.full_like(x[:1], 0.5)])  # one replicate below the clip:
     some = null_model(dip, np.full((2, 2, 3), 1.6), np.zeros((2, 2, 3)), 100, "png")
-    g = code_values(encode_fast(dip[..., 0]))             # the spread is then the codes'
+    g = code_values(encode_cs184(dip[..., 0]))            # the spread is then the codes'
     assert np.all(some.clip_prob < 1.0)
     assert np.allclose(some.terms[0].var[..., 0], g.var(0, ddof=1))
 

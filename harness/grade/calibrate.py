@@ -87,6 +87,7 @@ from scipy.special import ndtr
 
 from harness import caches, identity
 from harness.compare import LUMINANCE_WEIGHTS
+from harness.grade.moments import replicate_stats, replicate_sums
 from harness.render_cache import worker_accel
 from harness.stats import VarianceTerm, block_sum, upsample
 from renderer.accel import build_accel
@@ -367,14 +368,6 @@ def code_values(codes: np.ndarray) -> np.ndarray:
     return CODE_VALUE[np.asarray(codes, dtype=np.uint8)]
 
 
-def encode_fast(radiance: np.ndarray) -> np.ndarray:
-    """encode_cs184 by lookup: code c is exactly [THRESHOLDS[c], THRESHOLDS[c+1]), so the
-    code is the number of thresholds ≤ L (NaN and negatives: 0).  Ten times faster than the
-    power function on K replicates of a 480×360 image; equal to it (tests/test_grade.py)."""
-    x = np.nan_to_num(np.asarray(radiance, dtype=np.float64), nan=0.0)
-    return np.searchsorted(THRESHOLDS[1:256], x, side="right").astype(np.uint8)
-
-
 def _pooled_slope(m: np.ndarray, mean: np.ndarray, block: int) -> np.ndarray:
     """s per pixel and channel: Σ m / Σ X̄ over the pixel's block (0 where dark).
 
@@ -454,46 +447,15 @@ def null_model(replicates: np.ndarray, centre: np.ndarray, centre_var: np.ndarra
     centre = np.asarray(centre, dtype=np.float64)
     w = LUMINANCE_WEIGHTS
     widen = None if noise is None else widening(noise[..., :3], k)
-    # per channel R, G, B: (x, g, unclipped) (K,H,W) each, quant and clip floor (H,W)
-    chans = []
-    for c in range(3):
-        x = reps[..., c].astype(np.float64)
-        if widen is not None:
-            xbar = x.mean(0)
-            x = xbar + widen[..., c] * (x - xbar)
-        if encoding == "png":
-            codes = encode_fast(x)
-            g = CODE_VALUE[codes] if widen is None else np.where(x < 0, x, CODE_VALUE[codes])
-            unclipped = codes < 255
-            floor = np.where(unclipped.any(0), 0.0,
-                             clipped_variance(x.mean(0), x.var(0, ddof=1), THRESHOLDS[255]))
-            chans.append((x, g, unclipped, CODE_WIDTH2[codes].mean(0) / 12, floor))
-        else:
-            g = x.astype(np.float32).astype(np.float64)
-            none = np.zeros(x.shape[1:])
-            chans.append((x, g, np.ones(x.shape, bool), none, none))
-    mean = np.stack([ch[0].mean(0) for ch in chans], axis=-1)
-    m_rgb = np.stack([(ch[0] * ch[2]).mean(0) for ch in chans], axis=-1)
-    clip_prob = 1.0 - np.stack([ch[2].mean(0) for ch in chans], axis=-1)
-    quant = np.stack([ch[3] for ch in chans], axis=-1)
-    floor = np.stack([ch[4] for ch in chans], axis=-1)
-    always_clipped = np.stack([~ch[2].any(0) for ch in chans], axis=-1)
+    png = encoding == "png"
+    mean, m_rgb, clip_prob, quant, var_x, always_clipped = replicate_sums(
+        reps, widen, png, CODE_VALUE, CODE_WIDTH2)
+    quant = quant / 12 if png else np.zeros_like(quant)
+    floor = np.zeros_like(var_x)
+    floor[always_clipped] = clipped_variance(mean[always_clipped], var_x[always_clipped],
+                                             THRESHOLDS[255])
     s = _pooled_slope(m_rgb, mean, block)
-
-    def stats(g: np.ndarray, xs: np.ndarray) -> tuple:
-        gm = g.mean(0)
-        dev = g - gm
-        var = (dev * dev).sum(0) / (k - 1)
-        third = (dev * dev * dev).sum(0) * (k / ((k - 1) * (k - 2)))
-        r = g - xs
-        return gm, var, third, r.var(0, ddof=1) / k
-
-    per = [stats(ch[1], ch[0] * s[..., c]) for c, ch in enumerate(chans)]
-    gy = sum(w[c] * ch[1] for c, ch in enumerate(chans))
-    xsy = sum(w[c] * s[..., c] * ch[0] for c, ch in enumerate(chans))
-    del chans
-    per.append(stats(gy, xsy))
-    g_mean, var_sub, third, var_cal = (np.stack(col, axis=-1) for col in zip(*per, strict=True))
+    g_mean, var_sub, third, var_cal = replicate_stats(reps, widen, png, CODE_VALUE, s, w)
     var_sub = _clip_floor(var_sub, floor, always_clipped, w)
     expected = g_mean + with_luminance(s * (centre - mean))
     quant4 = np.concatenate([quant, (quant @ (w * w))[..., None]], axis=-1)
