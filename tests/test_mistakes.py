@@ -245,10 +245,12 @@ def test_a_fit_needing_far_more_noise_than_the_truth_does_not_fit():
 def test_bench_resumed_after_a_cut_counts_as_the_uninterrupted_run(tmp_path):
     """harness.bench mistakes --resume: a run stopped after its first round and resumed
     from the record it kept ends with the uninterrupted run's counts (every trial has its
-    own seeds); a record of another run (other planned trials: other seeds) is refused."""
+    own seeds), and so does a run whose scenes' trials go to a pool of two processes; a
+    record of another run (other planned trials: other seeds) is refused."""
     pytest.importorskip("mitsuba", reason="Mitsuba 3 renders the ground truth")
     from harness import jsonio
     from harness.bench.mistakes import SIZES, run
+    from harness.executor import make_executor
 
     class Cut(Exception):
         pass
@@ -267,8 +269,10 @@ def test_bench_resumed_after_a_cut_counts_as_the_uninterrupted_run(tmp_path):
         bench(trials=2, keep=cut)
     assert kept[0]["trials"] == 1
     resumed, whole = bench(trials=2, resume=kept[0]), bench(trials=2)
+    with make_executor("local", workers=2) as pool:
+        pooled = bench(trials=2, executor=pool)
     for key in ("trials", "mistakes", "correct"):
-        assert resumed[key] == whole[key], key
+        assert resumed[key] == whole[key] == pooled[key], key
     with pytest.raises(UserError, match="seeds"):
         bench(trials=3, resume=kept[0])
 

@@ -34,6 +34,7 @@ its correct image and each mistake under seeds of its own (`trial_seed`), from
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import tempfile
@@ -47,6 +48,8 @@ from scipy import stats as sps
 
 from harness import caches, jsonio
 from harness.bench.calibration import upper_bound
+from harness.executor import Executor, Task, from_args
+from harness.executor import add_arguments as add_executor_arguments
 from harness.grade import Grader, build_group
 from harness.grade.calibrate import with_luminance
 from harness.grade.family import run_family
@@ -64,6 +67,7 @@ from renderer.render import render
 from scenes.make_scenes import SCENES_DIR, course_scenes_dir
 
 POWER = 0.9
+ALPHA = 0.01  # the grader's family-wise α in the bench
 SEED_BASE = 0x7E57_0000  # submissions: far from the replicates', the candidates' and users'
 OUTCOMES = ("right", "wrong", "indistinguishable", "unnamed", "missed")
 
@@ -164,9 +168,42 @@ def outcome(grade, truth: str, close: dict[str, float] | None = None) -> str:
     return "unnamed"
 
 
+@functools.cache
+def _set_up(path: Path, flags: str, truth: str, k: int, cache_dir: Path) -> tuple:
+    """(config, grader, scene, accel) of one scene, built once per process (a pool worker
+    builds it on its first trial of the scene, from the caches the set-up phase filled)."""
+    config = Config.parse(flags, Config(semantics=truth))
+    group = build_group(path, config, k=k, ref_spp=None, cache_dir=cache_dir,
+                        refresh=False, alpha=ALPHA, block=None, resolution=0.05)
+    scene = load(path)
+    return config, group.grader, scene, build_accel(scene)
+
+
+def _trial(path: Path, flags: str, truth: str, k: int, cache_dir: Path, seeds: dict,
+           close: dict) -> dict:
+    """One trial of one scene, a task of plain data: the correct render (seeds[""]) and
+    each mistake (seeds[name]) rendered, written as the binary's PNG and graded; returns
+    the correct render's verdict, whether it was blamed on a mistake, and each mistake's
+    outcome (close[name]: the candidates it is indistinguishable from, `outcome`)."""
+    config, grader, scene, acc = _set_up(path, flags, truth, k, cache_dir)
+    with tempfile.TemporaryDirectory() as tmp:
+        def grade(cfg: Config):
+            png = Path(tmp) / "submission.png"
+            write_png(png, render(scene, cfg, accel=acc).mean)
+            return grader.grade(read_submission(png, cfg.width, cfg.height))
+
+        g = grade(config.with_(seed=seeds[""]))
+        outs = {name: outcome(grade(config.with_(seed=seed, mistake=name)), name, close[name])
+                for name, seed in seeds.items() if name}
+    return {"verdict": g.verdict,
+            "blamed": bool(g.verdict == "biased" and g.cause and g.cause["name"] in CATALOGUE),
+            "outcomes": outs}
+
+
 def run(size: Size, *, trials: int, cache_dir: Path, truth: str, names: list[str] | None,
         seed_base: int = SEED_BASE, log=print,
-        keep: Callable[[dict], None] | None = None, resume: dict | None = None) -> dict:
+        keep: Callable[[dict], None] | None = None, resume: dict | None = None,
+        executor: Executor | None = None) -> dict:
     """Render, grade and count; returns the bench's JSON record: per mistake the totals
     over scenes and, per scene, its outcomes, detectability and nearest other candidate;
     per scene the mistakes that do not change its image.  Every scene's grader is set up
@@ -175,17 +212,17 @@ def run(size: Size, *, trials: int, cache_dir: Path, truth: str, names: list[str
     has the same number of trials of every mistake.  resume: such a record of a run cut
     short with the same size, truth, seeds and mistakes; its counts are kept and the
     rounds it did not reach are run (each trial's seeds are its own, `trial_seed`, so the
-    result is the uninterrupted run's)."""
+    result is the uninterrupted run's).  executor: where a round's scenes run (one task
+    per scene, `_trial`); the record is the same whichever runs them."""
     rows: dict[str, dict] = {}
     correct = {"trials": 0, "blamed": 0, "biased": 0}
     inapplicable: dict[str, list[str]] = {}
-    alpha = 0.01
     slot = {n: 1 + i for i, n in enumerate(CATALOGUE)}
     t_start = time.perf_counter()
     record = {"size": size.flags, "scenes": list(size.scenes), "truth": truth, "names": names,
               "trials": 0, "k": size.k, "seed_base": seed_base,
               "seeds": [seed_base, trial_seed(seed_base, len(size.scenes), 0, trials, 0) - 1],
-              "alpha": alpha, "power": POWER, "mistakes": rows, "inapplicable": inapplicable,
+              "alpha": ALPHA, "power": POWER, "mistakes": rows, "inapplicable": inapplicable,
               "correct": correct, "seconds": 0.0}
     start = 0
     if resume is not None:
@@ -194,17 +231,14 @@ def run(size: Size, *, trials: int, cache_dir: Path, truth: str, names: list[str
         record["trials"] = start
         rows.update(resume["mistakes"])
         correct.update(resume["correct"])
-    setups = []
+    executor = executor or Executor()
+    scenes = []
     for si, rel in enumerate(size.scenes):
         path = scene_path(size, rel)
         if not path.is_file():
             raise UserError("scene not found (set CS184_SCENES)", path=str(path))
-        config = Config.parse(size.flags, Config(semantics=truth))
         t0 = time.perf_counter()
-        group = build_group(path, config, k=size.k, ref_spp=None, cache_dir=cache_dir,
-                            refresh=False, alpha=alpha, block=None, resolution=0.05)
-        grader = group.grader
-        scene = load(path)
+        config, grader, _, _ = _set_up(path, size.flags, truth, size.k, cache_dir)
         fitted = {c.name for c in grader.candidates}
         wanted = [n for n in CATALOGUE if names is None or n in names]
         chosen = [n for n in wanted if n in fitted]
@@ -219,37 +253,44 @@ def run(size: Size, *, trials: int, cache_dir: Path, truth: str, names: list[str
                 "detectable": seen, "max_z": z, "nearest": nearest, "margin": margin,
                 "close": close, "trials": 0, "wrong": {},
                 **{o: 0 for o in OUTCOMES if o != "wrong"}})
-        setups.append((si, path, config, grader, scene, build_accel(scene), chosen))
+        scenes.append((si, path, chosen))
         log(f"{printable(path.name)} {config}: set-up {time.perf_counter() - t0:.0f} s, "
             f"{len(chosen)} mistakes apply")
-    with tempfile.TemporaryDirectory() as tmp:
-        for trial in range(start, trials):
-            for si, path, config, grader, scene, acc, chosen in setups:
-                def grade(cfg: Config, *, grader=grader, scene=scene, acc=acc):
-                    png = Path(tmp) / "submission.png"
-                    write_png(png, render(scene, cfg, accel=acc).mean)
-                    return grader.grade(read_submission(png, cfg.width, cfg.height))
-
-                g = grade(config.with_(seed=trial_seed(seed_base, si, trial, trials, 0)))
+    if executor.parallel:
+        _set_up.cache_clear()   # the workers hold their own
+    tasks = {(trial, si): Task(f"{path.stem} trial {trial}", _trial, (
+        path, size.flags, truth, size.k, cache_dir,
+        {"": trial_seed(seed_base, si, trial, trials, 0),
+         **{n: trial_seed(seed_base, si, trial, trials, slot[n]) for n in chosen}},
+        {n: rows[n]["detectable"][path.stem]["close"] for n in chosen}))
+        for trial in range(start, trials) for si, path, chosen in scenes}
+    results: dict[tuple[int, int], dict] = {}
+    trial = start
+    # Tasks finish in any order; a round is counted, logged and kept once all its scenes
+    # are in, in round order, so a record cut short has whole rounds only.
+    for d in executor.map(tasks.values(), desc="scene trials"):
+        if not d.ok:
+            raise UserError(f"{d.task.label} failed: {d.error}", where="harness.bench")
+        results[next(key for key, t in tasks.items() if t is d.task)] = d.value
+        while trial < trials and all((trial, si) in results for si, _, _ in scenes):
+            for si, path, chosen in scenes:
+                res = results.pop((trial, si))
+                outs = res["outcomes"]
                 correct["trials"] += 1
-                correct["biased"] += g.verdict == "biased"
-                correct["blamed"] += bool(g.verdict == "biased" and g.cause
-                                          and g.cause["name"] in CATALOGUE)
-                outs = []
+                correct["biased"] += res["verdict"] == "biased"
+                correct["blamed"] += res["blamed"]
                 for name in chosen:
-                    here = rows[name]["detectable"][path.stem]
-                    seed = trial_seed(seed_base, si, trial, trials, slot[name])
-                    out = outcome(grade(config.with_(seed=seed, mistake=name)), name,
-                                  here["close"])
-                    outs.append(f"{name} {out}")
-                    for r in (rows[name], here):
+                    out = outs[name]
+                    for r in (rows[name], rows[name]["detectable"][path.stem]):
                         r["trials"] += 1
                         if out.startswith("wrong:"):
                             r["wrong"][out[6:]] = r["wrong"].get(out[6:], 0) + 1
                         else:
                             r[out] += 1
-                log(f"trial {trial} {path.stem}: correct {g.verdict}; {', '.join(outs)}")
-            record["trials"] = trial + 1
+                log(f"trial {trial} {path.stem}: correct {res['verdict']}; "
+                    f"{', '.join(f'{n} {outs[n]}' for n in chosen)}")
+            trial += 1
+            record["trials"] = trial
             record["seconds"] = time.perf_counter() - t_start
             if keep is not None:
                 keep(record)
@@ -336,6 +377,7 @@ def main(argv: list[str]) -> int:
     p.add_argument("--json", type=Path, default=default_json(),
                    help=f"write the record as JSON here [{default_json()}, where the report "
                    "reads it]")
+    add_executor_arguments(p)
     p.add_argument("--resume", action="store_true",
                    help="go on from the record at --json, of a run with the same options "
                    "cut short")
@@ -357,9 +399,10 @@ def main(argv: list[str]) -> int:
         except (OSError, ValueError) as e:
             raise UserError(f"cannot read the record to resume ({e})",
                             path=str(args.json)) from None
-    record = run(size, trials=args.trials or size.trials, cache_dir=args.cache_dir,
-                 truth=args.truth, names=names, seed_base=args.seed_base, keep=keep,
-                 resume=resume)
+    with from_args(args) as ex:
+        record = run(size, trials=args.trials or size.trials, cache_dir=args.cache_dir,
+                     truth=args.truth, names=names, seed_base=args.seed_base, keep=keep,
+                     resume=resume, executor=ex)
     print(table(record))
     keep(record)
     return 0
