@@ -200,6 +200,28 @@ def _trial(path: Path, flags: str, truth: str, k: int, cache_dir: Path, seeds: d
             "outcomes": outs}
 
 
+def _scene_rows(path: Path, size: Size, truth: str, names: list[str] | None,
+                cache_dir: Path, rows: dict) -> tuple[Config, list[str], list[str]]:
+    """Set one scene's grader up (`_set_up`) and add its mistakes' rows (detectability,
+    nearest other candidate) to rows; returns the config, the mistakes fitted there and
+    those asked for that do not change its image."""
+    config, grader, _, _ = _set_up(path, size.flags, truth, size.k, cache_dir)
+    fitted = {c.name for c in grader.candidates}
+    wanted = [n for n in CATALOGUE if names is None or n in names]
+    chosen = [n for n in wanted if n in fitted]
+    apart = separation(grader, chosen)
+    for name in chosen:
+        seen, z = detectable(grader, name)
+        nearest, margin, close = apart[name]
+        row = rows.setdefault(name, {"trials": 0, "wrong": {}, "detectable": {},
+                                     **{o: 0 for o in OUTCOMES if o != "wrong"}})
+        row["detectable"].setdefault(path.stem, {
+            "detectable": seen, "max_z": z, "nearest": nearest, "margin": margin,
+            "close": close, "trials": 0, "wrong": {},
+            **{o: 0 for o in OUTCOMES if o != "wrong"}})
+    return config, chosen, [n for n in wanted if n not in fitted]
+
+
 def run(size: Size, *, trials: int, cache_dir: Path, truth: str, names: list[str] | None,
         seed_base: int = SEED_BASE, log=print,
         keep: Callable[[dict], None] | None = None, resume: dict | None = None,
@@ -207,13 +229,13 @@ def run(size: Size, *, trials: int, cache_dir: Path, truth: str, names: list[str
     """Render, grade and count; returns the bench's JSON record: per mistake the totals
     over scenes and, per scene, its outcomes, detectability and nearest other candidate;
     per scene the mistakes that do not change its image.  Every scene's grader is set up
-    first, then the trials run a round at a time over every scene and mistake, and
-    keep(record), when given, stores the record after each round: a run cut short still
-    has the same number of trials of every mistake.  resume: such a record of a run cut
-    short with the same size, truth, seeds and mistakes; its counts are kept and the
-    rounds it did not reach are run (each trial's seeds are its own, `trial_seed`, so the
-    result is the uninterrupted run's).  executor: where a round's scenes run (one task
-    per scene, `_trial`); the record is the same whichever runs them."""
+    first; then each scene's trial is a task (`_trial`, every mistake of it) on executor
+    (default: in this process, one after another), and keep(record), when given, stores
+    the record after each round of trials, counted once all its scenes are in: a run cut
+    short still has the same number of trials of every mistake.  resume: such a record of
+    a run cut short with the same size, truth, seeds and mistakes; its counts are kept and
+    the rounds it did not reach are run.  Each trial's seeds are its own (`trial_seed`),
+    so the record is the uninterrupted run's, whichever executor ran it."""
     rows: dict[str, dict] = {}
     correct = {"trials": 0, "blamed": 0, "biased": 0}
     inapplicable: dict[str, list[str]] = {}
@@ -238,21 +260,8 @@ def run(size: Size, *, trials: int, cache_dir: Path, truth: str, names: list[str
         if not path.is_file():
             raise UserError("scene not found (set CS184_SCENES)", path=str(path))
         t0 = time.perf_counter()
-        config, grader, _, _ = _set_up(path, size.flags, truth, size.k, cache_dir)
-        fitted = {c.name for c in grader.candidates}
-        wanted = [n for n in CATALOGUE if names is None or n in names]
-        chosen = [n for n in wanted if n in fitted]
-        inapplicable[path.stem] = [n for n in wanted if n not in fitted]
-        apart = separation(grader, chosen)
-        for name in chosen:
-            seen, z = detectable(grader, name)
-            nearest, margin, close = apart[name]
-            row = rows.setdefault(name, {"trials": 0, "wrong": {}, "detectable": {},
-                                         **{o: 0 for o in OUTCOMES if o != "wrong"}})
-            row["detectable"].setdefault(path.stem, {
-                "detectable": seen, "max_z": z, "nearest": nearest, "margin": margin,
-                "close": close, "trials": 0, "wrong": {},
-                **{o: 0 for o in OUTCOMES if o != "wrong"}})
+        config, chosen, skipped = _scene_rows(path, size, truth, names, cache_dir, rows)
+        inapplicable[path.stem] = skipped
         scenes.append((si, path, chosen))
         log(f"{printable(path.name)} {config}: set-up {time.perf_counter() - t0:.0f} s, "
             f"{len(chosen)} mistakes apply")
