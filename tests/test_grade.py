@@ -36,7 +36,7 @@ from harness.grade.calibrate import (
     Centre,
     calibrate,
     calibration_key,
-    clipped_variance,
+    clipped_variance_bound,
     code_values,
     null_model,
     with_luminance,
@@ -411,24 +411,34 @@ def test_null_model_interval_values_and_floor():
     assert np.all(clipped.expected[..., :3] == THRESHOLDS[255])
 
 
-def test_clipped_variance_is_the_censored_normals():
+def test_clipped_variance_bound_holds_for_any_law_and_is_reached():
+    """σ²c²/(σ² + μ²) bounds Var[min(X, c)] for gamma, lognormal and skewed two-point laws
+    on [0, ∞) with mean μ above c; with mass p = σ²/(σ² + μ²) at 0 (the rest above c),
+    E[(c − X)₊²], the bound's step above the variance, reaches it (the variance is (1 − p)
+    of it)."""
     rng = np.random.default_rng(11)
-    for mu, sd in ((1.2, 0.2), (0.5, 0.3), (2.0, 0.5), (1.0, 1e-9)):
-        x = np.minimum(rng.normal(mu, sd, 400_000), 1.0)
-        assert np.isclose(clipped_variance(np.array(mu), np.array(sd * sd), 1.0), x.var(),
-                          rtol=0.05, atol=1e-12)
-    assert clipped_variance(np.array(2.0), np.array(0.0), 1.0) == 0.0
+    c = 1.0
+    for x in (rng.gamma(20.0, 0.06, 400_000), rng.lognormal(0.2, 0.3, 400_000),
+              np.where(rng.random(400_000) < 0.02, 0.6, 1.3)):
+        assert np.minimum(x, c).var() <= clipped_variance_bound(x.mean(), x.var(), c)
+    mu, var = 1.2, 0.04
+    p = var / (var + mu * mu)
+    x = np.where(rng.random(2_000_000) < p, 0.0, mu / (1 - p))
+    assert np.isclose((np.maximum(c - x, 0) ** 2).mean(), clipped_variance_bound(mu, var, c),
+                      rtol=0.02)
+    assert clipped_variance_bound(np.array(2.0), np.array(0.0), 1.0) == 0.0
 
 
 def test_every_replicate_clipping_a_pixel_does_not_make_it_certain():
     """Where all K replicates clip, their code values have no spread, yet a correct render
-    dips below the clip as often as its radiance's spread says: the submission term keeps
-    that censored normal's variance (and Y at least its channels' fully correlated sum)."""
+    dips below the clip now and then: the submission term keeps the most variance a
+    clipped value of that radiance mean and spread can have (and Y at least its channels'
+    fully correlated sum)."""
     rng = np.random.default_rng(3)
     x = np.repeat(1.2 + 0.3 * np.abs(rng.normal(size=(16, 2, 2, 1))), 3, axis=-1)
     null = null_model(x, np.full((2, 2, 3), 1.6), np.zeros((2, 2, 3)), 100, "png")
     assert np.all(null.clip_prob == 1.0)
-    want = clipped_variance(x.mean(0), x.var(0, ddof=1), THRESHOLDS[255])
+    want = clipped_variance_bound(x.mean(0), x.var(0, ddof=1), THRESHOLDS[255])
     assert np.allclose(null.terms[0].var[..., :3], want) and np.all(want > 0)
     assert np.allclose(null.terms[0].var[..., 3], want[..., 0])  # grey: Σw = 1
     dip = np.concatenate([x, np.full_like(x[:1], 0.5)])  # one replicate below the clip:
