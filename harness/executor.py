@@ -195,7 +195,13 @@ class PoolExecutor(Executor):
                 pool = self._new_pool()
 
     def close(self) -> None:
+        """Shut the pool down; after SIGTERM or SIGINT its workers are stopped at once,
+        not waited for: a worker does not get a signal sent to this process alone, and
+        the task it runs (a trial of a bench, a 4,096-spp reference) may take minutes."""
         if self._pool is not None:
+            if stop_requested() is not None:  # (Python 3.14's terminate_workers does this)
+                for proc in list((getattr(self._pool, "_processes", None) or {}).values()):
+                    proc.terminate()
             self._pool.shutdown(cancel_futures=True)
             self._pool = None
 

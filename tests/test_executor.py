@@ -14,6 +14,9 @@ import logging
 import multiprocessing
 import os
 import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -242,3 +245,35 @@ def test_dask_scheduler_from_environment(cluster, monkeypatch):
     monkeypatch.setenv(ex.ENV_SCHEDULER, cluster.scheduler_address)
     with ex.make_executor("dask", workers=2) as executor:
         assert executor.parallel and executor.workers == 2
+
+
+STOPPED_POOL = """
+import sys, time
+from harness.executor import PoolExecutor, Task
+from renderer.cli import run_cli
+
+def main(argv):
+    with PoolExecutor(2) as ex:
+        for done in ex.map([Task("sleep", time.sleep, (120,))] * 2):
+            pass
+
+sys.exit(run_cli(main))
+"""
+
+
+def test_sigterm_stops_a_pool_without_waiting_for_its_tasks(tmp_path):
+    """SIGTERM to a tool whose tasks run on a local pool ends it within seconds, with 143:
+    the workers, which a signal to the tool alone does not reach, are stopped rather than
+    waited for (a task may take minutes)."""
+    proc = subprocess.Popen([sys.executable, "-c", STOPPED_POOL], cwd=ROOT,
+                            env={**os.environ, "PYTHONPATH": str(ROOT)},
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    time.sleep(4)   # the two spawned workers start and take a task each
+    t0 = time.monotonic()
+    proc.send_signal(signal.SIGTERM)
+    try:
+        proc.wait(timeout=30)
+    finally:
+        proc.kill()
+    assert proc.returncode == 143, proc.stderr.read().decode()
+    assert time.monotonic() - t0 < 30
