@@ -21,13 +21,18 @@ TINY = cal.Size(trials=6, power_trials=3, configs=("direct_light",), calibration
                 submissions=1, power_last=1)
 
 
+SCENE = next(p for p in bundled_scenes() if p.stem == "cornell_empty")
+
+
 @pytest.fixture(scope="module")
-def result(tmp_path_factory):
-    root = tmp_path_factory.mktemp("calibration")
-    scene = next(p for p in bundled_scenes() if p.stem == "cornell_empty")
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(cal, "CACHE", root / "trials")  # for this module's tests only
-        yield cal.run_bench(TINY, PRESET, ref_cache=root / "ref", scenes=[scene])
+def root(tmp_path_factory):
+    return tmp_path_factory.mktemp("calibration")
+
+
+@pytest.fixture(scope="module")
+def result(root):
+    return cal.run_bench(TINY, PRESET, ref_cache=root / "ref", scenes=[SCENE],
+                         cache=root / "trials")
 
 
 def test_clopper_pearson_upper_bound():
@@ -91,16 +96,29 @@ def test_pooled_false_alarms_count_a_config_of_the_same_flags_once():
     assert p["false_alarms"]["0.001"]["upper_95"] == pytest.approx(cal.upper_bound(1, 400))
 
 
-def test_the_trials_resume_from_their_cache(result):
-    run = SceneRun.load(next(p for p in bundled_scenes() if p.stem == "cornell_empty"),
-                        view=PRESET.view)
+def test_the_trials_resume_from_their_cache(result, root):
+    run = SceneRun.load(SCENE, view=PRESET.view)
     planned = {p.name: p for p in run.plan(PRESET).configs}["direct_light"]
-    path = cal._trial_cache(run, planned.config, PRESET, TINY.power_last, cal.TRIAL_SEED)
+    path = cal._trial_cache(run, planned.config, PRESET, TINY.power_last, cal.TRIAL_SEED,
+                            root / "trials")
     trials = json.loads(path.read_text())
     assert len(trials) == TINY.trials
     for t in trials:   # the deciding stage's most significant block, for the sign split
         assert t["sign"] in ("dark", "bright") and len(t["worst_block"]) == 2
         assert (t["worst_t"] < 0) == (t["sign"] == "dark")
+
+
+def test_configs_on_a_pool_give_the_same_rows(result, root):
+    """Each config is a task (`config_trials`): run by a worker process, from the same
+    trial cache, its row is the one the inline run wrote."""
+    from harness.executor import make_executor
+
+    with make_executor("local", workers=2) as pool:
+        pooled = cal.run_bench(TINY, PRESET, ref_cache=root / "ref", scenes=[SCENE],
+                               cache=root / "trials", grader=False, executor=pool)
+    drop = {"seconds"}
+    assert [{k: v for k, v in c.items() if k not in drop} for c in pooled["configs"]] == \
+        [{k: v for k, v in c.items() if k not in drop} for c in result["configs"]]
 
 
 def test_each_stage_counts_the_p_values_of_the_trials_that_reached_it():

@@ -57,6 +57,8 @@ from scipy import stats as sps
 
 from harness import caches, identity, jsonio
 from harness.compare import Comparison, compare
+from harness.executor import Executor, Task, from_args
+from harness.executor import add_arguments as add_executor_arguments
 from harness.grade import Grader
 from harness.grade.calibrate import calibrate, code_values, with_luminance
 from harness.grade.submission import Submission
@@ -179,7 +181,7 @@ def stage_reference(run: SceneRun, config: Config, stage: int, preset: Preset,
 
 
 def _trial_cache(run: SceneRun, config: Config, preset: Preset, power_last: int,
-                 trial_seed: int) -> Path:
+                 trial_seed: int, cache: Path) -> Path:
     cfg = config.key()
     cfg.pop("seed")
     key = identity.key({"format": FORMAT, "scene": identity.scene_digest(run.scene),
@@ -188,15 +190,17 @@ def _trial_cache(run: SceneRun, config: Config, preset: Preset, power_last: int,
                         "power_last": power_last,
                         "stages": CONFIRM_STAGES, "factor": CONFIRM_FACTOR,
                         "renderer": identity.renderer_digest()})
-    return CACHE / f"{key}.json"
+    return cache / f"{key}.json"
 
 
 def gate_trials(run: SceneRun, config: Config, preset: Preset, size: Size, *,
-                ref_cache: Path, trial_seed: int = TRIAL_SEED) -> list[dict]:
-    """The trials of one config, from the cache as far as it goes, then rendered.  Each
-    records per bias and α its verdict ("pending" where the last stage was left to
-    `power_rate`) and whether it reached the last stage and rendered it."""
-    path = _trial_cache(run, config, preset, size.power_last, trial_seed)
+                ref_cache: Path, trial_seed: int = TRIAL_SEED, cache: Path = CACHE
+                ) -> list[dict]:
+    """The trials of one config, from the cache (a JSON file in `cache`) as far as it
+    goes, then rendered.  Each records per bias and α its verdict ("pending" where the
+    last stage was left to `power_rate`) and whether it reached the last stage and
+    rendered it."""
+    path = _trial_cache(run, config, preset, size.power_last, trial_seed, cache)
     done = json.loads(path.read_text()) if path.is_file() else []
     if len(done) >= size.trials:
         return done[: size.trials]
@@ -366,7 +370,7 @@ def detected_at(rates: dict[str, float | None], level: float) -> float | None:
 
 
 def grader_trials(run: SceneRun, config: Config, size: Size, *, ref_cache: Path,
-                  trial_seed: int = TRIAL_SEED) -> dict:
+                  trial_seed: int = TRIAL_SEED, cache: Path = CACHE) -> dict:
     """Correct and darker PNG submissions, each graded by `size.calibrations` independently
     calibrated graders.  Another `trial_seed` moves the submissions' seeds and the
     calibrations' replicate seeds by as much, so a run on fresh trial seeds is fresh here
@@ -383,7 +387,7 @@ def grader_trials(run: SceneRun, config: Config, size: Size, *, ref_cache: Path,
     kinds.update({f"quadrant_{b:g}": (b, quadrant) for b in GRADER_BIASES})
     counts = {k: {"biased": 0, "cannot tell": 0, "n": 0} for k in kinds}
     for c in range(size.calibrations):
-        cal = calibrate(run.scene, config, k=16, cache_dir=CACHE / "grader",
+        cal = calibrate(run.scene, config, k=16, cache_dir=cache / "grader",
                         render_fn=lambda cfg: render_ours(run, cfg).mean,
                         seed_base=GRADER_SEED + shift + 64 * c)
         grader = Grader(ref, cal, config=config)
@@ -425,27 +429,45 @@ def selected(size: Size, scene: str, config: str | None = None) -> bool:
     return False
 
 
+def config_trials(path: Path, name: str, preset: Preset, size: Size, ref_cache: Path,
+                  trial_seed: int, cache: Path) -> dict:
+    """One planned config's gate trials (`gate_trials`) and their summary, the config's
+    row of the record: a task of plain data, so configs can run on an executor."""
+    t = time.perf_counter()
+    run = SceneRun.load(path, view=preset.view)
+    planned = next(p for p in run.plan(preset).configs if p.name == name)
+    trials = gate_trials(run, planned.config, preset, size, ref_cache=ref_cache,
+                         trial_seed=trial_seed, cache=cache)
+    return {"scene": run.name, "config": planned.name, "args": str(planned.config),
+            **summarize_gate(trials), "seconds": time.perf_counter() - t}
+
+
 def run_bench(size: Size, preset: Preset, *, ref_cache: Path = caches.REFERENCE,
               scenes: list[Path] | None = None, grader: bool = True,
-              trial_seed: int = TRIAL_SEED) -> dict:
+              trial_seed: int = TRIAL_SEED, cache: Path = CACHE,
+              executor: Executor | None = None) -> dict:
+    """Every selected config's gate trials (one task each on executor, default in this
+    process; the record lists them in plan order whichever finishes first), the rates
+    pooled over them, and unless grader is False the grader's trials."""
     t0 = time.perf_counter()
     result = {"preset": preset.name, "alphas": list(ALPHAS), "biases": list(BIASES),
               "trial_seed": trial_seed, "confirm_factor": CONFIRM_FACTOR, "configs": []}
+    tasks = []
     for path in scenes or scene_paths():
         if not selected(size, path.stem):
             continue
         run = SceneRun.load(path, view=preset.view)
-        for planned in run.plan(preset).configs:
-            if not selected(size, run.name, planned.name):
-                continue
-            t = time.perf_counter()
-            trials = gate_trials(run, planned.config, preset, size, ref_cache=ref_cache,
-                                 trial_seed=trial_seed)
-            summary = summarize_gate(trials)
-            result["configs"].append({"scene": run.name, "config": planned.name,
-                                      "args": str(planned.config), **summary,
-                                      "seconds": time.perf_counter() - t})
-            print(_gate_line(result["configs"][-1]), flush=True)
+        tasks += [Task(f"{run.name} / {planned.name}", config_trials,
+                       (path, planned.name, preset, size, ref_cache, trial_seed, cache))
+                  for planned in run.plan(preset).configs
+                  if selected(size, run.name, planned.name)]
+    rows = {}
+    for d in (executor or Executor()).map(tasks, desc="configs"):
+        if not d.ok:
+            raise UserError(f"{d.task.label} failed: {d.error}", where="harness.bench")
+        rows[d.task.label] = d.value
+        print(_gate_line(d.value), flush=True)
+    result["configs"] = [rows[t.label] for t in tasks]
     result["pooled"] = pooled(result["configs"])
     print(_pooled_line(result["pooled"]), flush=True)
     if grader:
@@ -453,7 +475,7 @@ def run_bench(size: Size, preset: Preset, *, ref_cache: Path = caches.REFERENCE,
                             view=preset.view)
         cfg = run.plan(preset).configs[1].config  # direct_light
         result["grader"] = grader_trials(run, cfg, size, ref_cache=ref_cache,
-                                         trial_seed=trial_seed)
+                                         trial_seed=trial_seed, cache=cache)
         print(_grader_lines(result["grader"]), flush=True)
     result["seconds"] = time.perf_counter() - t0
     return result
@@ -529,6 +551,7 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--course-power", type=limits.flag("--course-power"), metavar="N",
                     help="only the grader at the course's view, N submissions for each of 2 "
                          "calibrations; kept beside the gates' figures in --out")
+    add_executor_arguments(ap)
     args = ap.parse_args(argv)
     if args.out.is_dir():
         raise UserError("is a folder; give the path of the JSON file", where="--out")
@@ -553,8 +576,10 @@ def main(argv: list[str]) -> int:
         print(_grader_lines(power))
         result = {**previous, "course_power": {**power, "seconds": time.perf_counter() - t0}}
     else:
-        result = run_bench(size, PRESETS[args.preset], scenes=args.scenes,
-                           grader=not args.no_grader, trial_seed=args.trial_seed)
+        with from_args(args) as executor:
+            result = run_bench(size, PRESETS[args.preset], scenes=args.scenes,
+                               grader=not args.no_grader, trial_seed=args.trial_seed,
+                               executor=executor)
         result["size"] = "quick" if args.quick else "full"
         if "course_power" in previous:
             result["course_power"] = previous["course_power"]
