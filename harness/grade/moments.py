@@ -4,11 +4,12 @@ fused into two numba passes.
 A null model is rebuilt for every widening of every hypothesis a biased submission is
 fitted against (about 40 per grade), and in numpy each build made some forty passes over
 K full images with a temporary per step: 0.75 s at K = 16 and 480×360, two thirds of a
-biased grade's 45 s.  Here each pixel's K values are read, widened, encoded and summed in
-one loop, twice (the slope s between the passes is pooled over blocks, so it needs every
-pixel's first-pass sums).  The arithmetic is numpy's, in numpy's order (sums run over k one
-replicate after another, as numpy reduces a leading axis), so the results agree with the
-array expressions they replace to rounding (tests/test_grade.py).
+biased grade's 45 s (0.25 s and 24 s now, docs/measurements.md).  Here each pixel's K
+values are read, widened, encoded and summed in one loop, twice (the slope s between the
+passes is pooled over blocks, so it needs every pixel's first-pass sums).  The arithmetic
+is numpy's, in numpy's order (sums run over k one replicate after another, as numpy
+reduces a leading axis), so the results are those of the array expressions they replace,
+bit for bit (tests/test_grade.py).
 """
 
 from __future__ import annotations
@@ -45,7 +46,7 @@ def _code(x: float, lut: tuple, fbuf: np.ndarray, ibuf: np.ndarray) -> int:
     if x < upper[0]:
         return 0
     fbuf[0] = x
-    code = guess[(ibuf[0] >> 44) - first]
+    code = guess[(ibuf[0] >> _SHIFT) - first]
     return code + (upper[code] <= x)
 
 
@@ -99,12 +100,10 @@ def first_pass(reps, widen, widened, png, lut, code_value, code_width2):
                 sm, sq, unclipped, ss = 0.0, 0.0, 0, 0.0
                 for k in range(n):
                     x = _value(reps, widen, xbar, k, i, j, c, widened)
-                    g, code = _encoded(x, png, widened, lut, fbuf, ibuf, code_value)
+                    _, code = _encoded(x, png, widened, lut, fbuf, ibuf, code_value)
                     if code < 255:
                         unclipped += 1
                         sm += x
-                    else:
-                        sm += 0.0
                     sq += code_width2[code]
                     d = x - mu
                     ss += d * d
