@@ -36,6 +36,7 @@ from harness.grade.calibrate import (
     Centre,
     calibrate,
     calibration_key,
+    clipped_variance,
     clipped_variance_bound,
     code_values,
     null_model,
@@ -411,6 +412,33 @@ def test_null_model_interval_values_and_floor():
     assert np.all(clipped.expected[..., :3] == THRESHOLDS[255])
 
 
+def test_clipped_variance_is_the_censored_normals():
+    rng = np.random.default_rng(11)
+    for mu, sd in ((1.2, 0.2), (0.5, 0.3), (2.0, 0.5), (1.0, 1e-9)):
+        x = np.minimum(rng.normal(mu, sd, 400_000), 1.0)
+        assert np.isclose(clipped_variance(np.array(mu), np.array(sd * sd), 1.0), x.var(),
+                          rtol=0.05, atol=1e-12)
+    assert clipped_variance(np.array(2.0), np.array(0.0), 1.0) == 0.0
+
+
+def test_a_block_of_always_clipped_pixels_is_not_tested_alone_but_a_black_light_is_seen():
+    """A patch that every replicate clips fills one block: a correct submission that dips
+    below the clip there once (a rare jump a correct render shows, K replicates do not) is
+    not called biased, since that block is left out of the block tests
+    (harness.grade.family.clip_dominated); the same patch gone black, a light missing, is
+    still seen by the pooled tests, which keep those pixels."""
+    mu = truth()
+    mu[16:32, 16:32] = 2.0                    # one 16×16 block, bright far above the clip
+    grader = Grader(reference_of(mu), calibration_of(mu), alpha=ALPHA, block=16)
+    sub = spp_mean(mu, 4242)
+    sub[20, 20] = 0.1                         # one deep dip below the clip (at 0.707)
+    g = grader.grade(as_png(sub))
+    assert g.family.clipped_blocks == 1 and g.verdict == "consistent", g.summary
+    dark = sub.copy()
+    dark[16:32, 16:32] = 0.0
+    assert grader.grade(as_png(dark)).verdict == "biased"
+
+
 def test_clipped_variance_bound_holds_for_any_law_and_is_reached():
     """σ²c²/(σ² + μ²) bounds Var[min(X, c)] for gamma, lognormal and skewed two-point laws
     on [0, ∞) with mean μ above c; with mass p = σ²/(σ² + μ²) at 0 (the rest above c),
@@ -431,14 +459,13 @@ def test_clipped_variance_bound_holds_for_any_law_and_is_reached():
 
 def test_every_replicate_clipping_a_pixel_does_not_make_it_certain():
     """Where all K replicates clip, their code values have no spread, yet a correct render
-    dips below the clip now and then: the submission term keeps the most variance a
-    clipped value of that radiance mean and spread can have (and Y at least its channels'
-    fully correlated sum)."""
+    dips below the clip as often as its radiance's spread says: the submission term keeps
+    that censored normal's variance (and Y at least its channels' fully correlated sum)."""
     rng = np.random.default_rng(3)
     x = np.repeat(1.2 + 0.3 * np.abs(rng.normal(size=(16, 2, 2, 1))), 3, axis=-1)
     null = null_model(x, np.full((2, 2, 3), 1.6), np.zeros((2, 2, 3)), 100, "png")
     assert np.all(null.clip_prob == 1.0)
-    want = clipped_variance_bound(x.mean(0), x.var(0, ddof=1), THRESHOLDS[255])
+    want = clipped_variance(x.mean(0), x.var(0, ddof=1), THRESHOLDS[255])
     assert np.allclose(null.terms[0].var[..., :3], want) and np.all(want > 0)
     assert np.allclose(null.terms[0].var[..., 3], want[..., 0])  # grey: Σw = 1
     dip = np.concatenate([x, np.full_like(x[:1], 0.5)])  # one replicate below the clip:

@@ -192,10 +192,8 @@ def test_an_all_white_candidate_does_not_take_the_blame_for_a_false_alarm(tmp_pa
     was blamed on no_pdf: at -r 32 24 no_pdf clips every pixel, its null model has almost
     no variance, and against it the submission's noise ratio came out 360 times the one
     against the truth, at which no test rejects.  A candidate now fits only near the
-    truth's noise (harness.grade.mistakes.NOISE_SLACK), and since clipped pixels keep the
-    variance bound of harness.grade.calibrate.clipped_variance_bound the all-white model
-    is no longer nearly noiseless and rejects this render outright: either way no mistake
-    is blamed, and a real no_pdf render is still named, at its own noise."""
+    truth's noise (harness.grade.mistakes.NOISE_SLACK): no mistake is blamed, and a real
+    no_pdf render is still named, at its own noise."""
     pytest.importorskip("mitsuba", reason="Mitsuba 3 renders the ground truth")
     from harness.bench.mistakes import SIZES, scene_path
     from harness.grade import build_group
@@ -218,7 +216,7 @@ def test_an_all_white_candidate_does_not_take_the_blame_for_a_false_alarm(tmp_pa
     g = grade(config.with_(seed=0x3E00002D))
     assert g.verdict == "biased" and g.cause, g.summary
     white = next(r for r in g.cause["ranking"] if r["name"] == "no_pdf")
-    assert white["p_value"] <= 0.01 or white["noise"] > NOISE_SLACK, white
+    assert white["p_value"] > 0.01 and white["noise"] > 100 * NOISE_SLACK, white
     assert not white["fits"] and g.cause["name"] not in CATALOGUE, g.cause
     g = grade(config.with_(seed=0x0D2B0001, mistake="no_pdf"))
     assert g.cause and g.cause["name"] == "no_pdf", g.summary
@@ -235,7 +233,8 @@ def test_a_fit_needing_far_more_noise_than_the_truth_does_not_fit():
     def family(reject: bool):
         blocks = SimpleNamespace(se=np.ones(4), tested=np.ones(4, dtype=bool),
                                  estimate=np.zeros(4))
-        return SimpleNamespace(reject=reject, p_family=1e-9 if reject else 0.5, blocks=blocks)
+        return SimpleNamespace(reject=reject, p_family=1e-9 if reject else 0.5, blocks=blocks,
+                               all_blocks=None)
 
     far = Fit("white", "every pixel clips", family(False), 1.5 * NOISE_SLACK)
     other = Fit("other", "another mistake", family(True), 1.0)

@@ -75,7 +75,15 @@ from harness.grade.calibrate import (
     stopping_bias,
     with_luminance,
 )
-from harness.grade.family import Family, Pooled, Y, noise_ratio, run_family, unclipped_blocks
+from harness.grade.family import (
+    Family,
+    Pooled,
+    Y,
+    clip_dominated,
+    noise_ratio,
+    run_family,
+    unclipped_blocks,
+)
 from harness.grade.manifest import Spec
 from harness.grade.mistakes import (
     Candidate,
@@ -310,7 +318,7 @@ class Grader:
         if null is not base:
             terms.append(_rho_term(base, null, noise, first, ok))
         fam = run_family(diff, null, terms, null.third * resid**1.5, ok, self.regions,
-                         self.block, self.alpha)
+                         self.block, self.alpha, clipped=clip_dominated(base, self.block, ok))
         return fam, rho
 
     def grade(self, sub: Submission) -> Grade:
@@ -496,8 +504,11 @@ def _region_words(p: Pooled) -> str:
 
 def _summary(g: Grade) -> str:
     fam = g.family
+    left = (f", {fam.clipped_blocks} more left out as clipped by every correct render"
+            if fam.clipped_blocks else "")
     test = (f"{fam.n_tests} tests ({fam.blocks.n_tests} blocks of {fam.blocks.block}×"
-            f"{fam.blocks.block} px, and pooled regions), Holm family-wise α = {g.alpha:g}")
+            f"{fam.blocks.block} px{left}, and pooled regions), Holm family-wise α = "
+            f"{g.alpha:g}")
     whole = fam.pooled_by_name("whole")
     overall = f"Overall {_region_words(whole)}." if whole else ""
     if g.verdict == "biased":

@@ -52,13 +52,14 @@ Variance of g(submission) − Ê[g], four independent terms:
    variance from K replicates that all fell into one code, and a submission that falls into
    the neighbouring code — the same radiance to within rounding — would reject.
    Likewise where every replicate clips: their g are all THRESHOLDS[255] and term 1 is 0,
-   yet a correct render dips below the clip now and then, and one such pixel rejected its
-   block at z = −5.9 (a correct `double_emission` candidate in the mistakes bench, whose
-   16 replicates had all missed a dip about one render in a hundred shows).  There term 1
-   is taken no smaller than a bound of Var[min(X, clip)] that holds for any X ≥ 0 with the
-   replicates' radiance mean and variance (`clipped_variance_bound`): the censored normal's
-   variance, used before, was far too small for the dips correct renders show (0.65 for a
-   mean of 1.08 in a `no_pdf` candidate's block, z = −6.2).
+   yet a correct render dips below the clip as often as its radiance's spread says, and
+   one such pixel rejected its block at z = −5.9 (a correct `double_emission` candidate
+   in the mistakes bench, whose 16 replicates had all missed a dip about one render in a
+   hundred shows).  There term 1 is taken no smaller than Var[min(X, clip)] for X normal
+   with the replicates' radiance mean and variance (`clipped_variance`).  That normal's
+   tail is far thinner than a correct render's dips (harness.grade.family.clip_dominated
+   has the measurement), so a block made mostly of such pixels is not tested on its own;
+   elsewhere a dip is one small deviation among many.
 
 A submission noisier than ours (fewer samples, another estimator) clips more often, so near
 the clip its E[g] is lower, not only its variance higher: `NullModel.widened` rebuilds the
@@ -77,6 +78,7 @@ error was carried and 0 of 10 after, at a quarter of our spp 10 and still 5 of 1
 
 from __future__ import annotations
 
+import math
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -84,6 +86,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
+from scipy.special import ndtr
 
 from harness import caches, identity
 from harness.compare import LUMINANCE_WEIGHTS
@@ -315,7 +318,8 @@ class NullModel:
     variance terms of g − expected (submission, calibration, centre, quantization floor);
     third, the third cumulant of a submission's g (its k-statistic over the replicates:
     path-tracing noise is right-skewed, see harness.grade); clip_prob (H,W,3), how often a
-    correct render clips there; centre (H,W,3), the reference radiance, known with variance
+    correct render clips there; radiance_var (H,W,3), the replicates' radiance variance (of
+    X, before the clip); centre (H,W,3), the reference radiance, known with variance
     centre_var and dof centre_dof; replicates and block, what it was built from (shared, not
     copied), so that `widened` can rebuild it at a submission's noise."""
 
@@ -327,6 +331,7 @@ class NullModel:
     terms: list[VarianceTerm]
     third: np.ndarray
     clip_prob: np.ndarray
+    radiance_var: np.ndarray
     centre: np.ndarray
     centre_var: np.ndarray
     centre_dof: np.ndarray | float
@@ -396,6 +401,21 @@ def widening(noise: np.ndarray, k: int) -> np.ndarray:
     return np.sqrt((np.asarray(noise, dtype=np.float64) * k - 1.0) / (k - 1.0))
 
 
+def clipped_variance(mean: np.ndarray, var: np.ndarray, clip: float) -> np.ndarray:
+    """Var[min(X, clip)] for X ~ N(mean, var), elementwise: the variance a censored normal
+    keeps, from the moments of X below the clip (a = (clip − μ)/σ: E[X·1{X<clip}] =
+    μΦ(a) − σφ(a), E[X²·1{X<clip}] = (μ² + σ²)Φ(a) − σφ(a)(μ + clip)); 0 where var is."""
+    mean = np.asarray(mean, np.float64)
+    sd = np.sqrt(np.maximum(np.asarray(var, np.float64), 0.0))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        a = np.where(sd > 0, (clip - mean) / sd, np.inf)
+    cdf, pdf = ndtr(a), np.exp(-0.5 * np.minimum(a * a, 1e4)) / math.sqrt(2 * math.pi)
+    pdf = np.where(np.isfinite(a), pdf, 0.0)
+    ey = mean * cdf - sd * pdf + clip * (1 - cdf)
+    ey2 = (mean * mean + sd * sd) * cdf - sd * pdf * (mean + clip) + clip * clip * (1 - cdf)
+    return np.where(sd > 0, np.maximum(ey2 - ey * ey, 0.0), 0.0)
+
+
 def clipped_variance_bound(mean: np.ndarray, var: np.ndarray, clip: float) -> np.ndarray:
     """An upper bound of Var[min(X, clip)] for every X ≥ 0 with this mean (above the clip)
     and variance, elementwise: σ²·clip² / (σ² + μ²).
@@ -408,8 +428,9 @@ def clipped_variance_bound(mean: np.ndarray, var: np.ndarray, clip: float) -> np
     leaving one replicate out of the 16 of CBspheres_lambertian at the course's view, each
     came out below the clip in 19–38 pixel channels where the other 15 all clipped, by
     0.013–0.044 (2–3 of their standard deviations below the clip), where the censored
-    normal's standard deviation was 10⁻⁴ (z from −17 to −468); in a block of such pixels
-    one dip rejected a correct render (the mistakes bench)."""
+    normal's standard deviation was 10⁻⁴ (z from −17 to −468).  As a variance floor it
+    cost too much power (docs/design.md); harness.grade.family.clip_dominated uses it to
+    find the blocks a dip could decide."""
     mean = np.asarray(mean, np.float64)
     var = np.maximum(np.asarray(var, np.float64), 0.0)
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -420,7 +441,7 @@ def clipped_variance_bound(mean: np.ndarray, var: np.ndarray, clip: float) -> np
 def _clip_floor(var_sub: np.ndarray, floor: np.ndarray, always_clipped: np.ndarray,
                 w: np.ndarray) -> np.ndarray:
     """var_sub (H,W,4) raised to floor (H,W,3): in the channels where every replicate
-    clips (always_clipped), `clipped_variance_bound` of their radiance, 0 elsewhere; Y's to
+    clips (always_clipped), `clipped_variance` of their radiance, 0 elsewhere; Y's to
     that of its channels taken as fully correlated, (Σ w·σ)², the most they can add,
     where any channel always clips."""
     rgb = np.maximum(var_sub[..., :3], floor)
@@ -458,8 +479,8 @@ def null_model(replicates: np.ndarray, centre: np.ndarray, centre_var: np.ndarra
         reps, widen, png, CODE_VALUE, CODE_WIDTH2)
     quant = quant / 12 if png else np.zeros_like(quant)
     floor = np.zeros_like(var_x)
-    floor[always_clipped] = clipped_variance_bound(mean[always_clipped],
-                                                   var_x[always_clipped], THRESHOLDS[255])
+    floor[always_clipped] = clipped_variance(mean[always_clipped], var_x[always_clipped],
+                                             THRESHOLDS[255])
     s = _pooled_slope(m_rgb, mean, block)
     g_mean, var_sub, third, var_cal = replicate_stats(reps, widen, png, CODE_VALUE, s, w)
     var_sub = _clip_floor(var_sub, floor, always_clipped, w)
@@ -470,4 +491,4 @@ def null_model(replicates: np.ndarray, centre: np.ndarray, centre_var: np.ndarra
              _centre_term(s, centre_var, centre_dof),
              VarianceTerm(np.maximum(quant4 - var_sub, 0.0), np.inf)]
     return NullModel(encoding, expected, with_luminance(m_rgb), with_luminance(mean), s, terms,
-                     third, clip_prob, centre, centre_var, centre_dof, reps, block)
+                     third, clip_prob, var_x, centre, centre_var, centre_dof, reps, block)

@@ -17,7 +17,8 @@ import numpy as np
 from scipy import special
 from scipy import stats as sps
 
-from harness.grade.calibrate import NullModel
+from harness.compare import LUMINANCE_WEIGHTS
+from harness.grade.calibrate import NullModel, clipped_variance_bound
 from harness.stats import (
     BlockTest,
     VarianceTerm,
@@ -28,6 +29,7 @@ from harness.stats import (
     block_test,
     upsample,
 )
+from renderer.imageio import THRESHOLDS
 
 Y = 3  # index of luminance in the (R, G, B, Y) channel axis
 
@@ -86,6 +88,11 @@ class Family:
     alpha: float
     radiance_blocks: BlockTest      # the luminance blocks on their unclipped blocks only
     block_sensitivity: np.ndarray   # Σ m per block: what a radiance scale moves there
+    clipped_blocks: int = 0         # blocks left out as mostly always clipped (clip_dominated)
+    # Every block, those left out as clipped too: what known mistakes are ranked on
+    # (harness.grade.mistakes.deviance: a likelihood, not a test), so that a candidate whose
+    # every block clips is still compared on the blocks the others are.
+    all_blocks: BlockTest | None = None
 
     @property
     def n_tests(self) -> int:
@@ -153,6 +160,30 @@ def _skew_adjusted(bt: BlockTest, third_sum: np.ndarray) -> np.ndarray:
     return np.where(bt.se > 0, np.maximum(bt.p, skewed_pvalue(z, gamma)), bt.p)
 
 
+def clip_dominated(null: NullModel, block: int, mask: np.ndarray) -> np.ndarray:
+    """(H,W): the pixels of blocks that a dip below the clip could decide, where the most a
+    clipped pixel's value can vary (`clipped_variance_bound` of the radiance, in each pixel
+    and channel that every replicate clips; luminance: the channels fully correlated)
+    sums, over the block, to more than the block's own noise (the submission's variance
+    and the quantization floor).  A correct render dips now and then where K replicates
+    all clipped: leaving each of the 16 replicates of CBspheres_lambertian at the course's
+    view out in turn, each dipped below the clip in 19–38 pixel channels where the other
+    15 all clipped, by 2–3 of their standard deviations, and in a block of such pixels one
+    dip read as z = −6.2 against a correct candidate (the mistakes bench); on
+    cornell_spheres at 48×36 two correct renders in 200 were called biased by one 4×4
+    block at the light's edge.  A dip is a rare jump that no normal model of a block's
+    mean describes, so such a block is not tested on its own; the pooled regions keep its
+    pixels, so a bias that darkens clipped pixels (a light gone black) is still seen there.
+    Chosen from the replicates alone (the model at our noise), never from the submission."""
+    always = (null.clip_prob >= 1.0) & mask[..., None]
+    dip = np.where(always, clipped_variance_bound(null.uncensored[..., :3], null.radiance_var,
+                                                  THRESHOLDS[255]), 0.0)
+    dip_y = (np.sqrt(dip) @ LUMINANCE_WEIGHTS) ** 2
+    own = null.terms[0].var[..., Y] + null.terms[3].var[..., Y]
+    worse = block_sum(dip_y, block, mask) > block_sum(own, block, mask)
+    return upsample(worse, block, mask.shape) & mask
+
+
 def unclipped_blocks(clip_prob: np.ndarray, block: int, mask: np.ndarray) -> np.ndarray:
     """(H,W): the pixels of blocks in which no replicate clipped any pixel in any channel.
     Chosen per block, not per pixel: a block of P pixels and K replicates without a single
@@ -192,15 +223,21 @@ def _pooled(name: str, label: str, diff: np.ndarray, terms: list[VarianceTerm],
 
 def run_family(diff: np.ndarray, null: NullModel, terms: list[VarianceTerm], third: np.ndarray,
                mask: np.ndarray, regions: dict[str, tuple[str, np.ndarray]], block: int,
-               alpha: float) -> Family:
+               alpha: float, clipped: np.ndarray | None = None) -> Family:
     """The whole family of tests of diff (H,W,4) = g(submission) − E[g]; terms and third
     (the submission's third cumulant per pixel) already scaled to the submission's noise.
-    Relative biases are on the basis Σ E[g] (see Pooled); the power figures use m."""
+    Relative biases are on the basis Σ E[g] (see Pooled); the power figures use m.
+    clipped (H,W): pixels of blocks left out of the block tests (`clip_dominated` of the
+    model at our noise; default: of `null`); the pooled tests keep them."""
     m, e, light = null.sensitivity, null.expected, null.uncensored
     unclipped = unclipped_blocks(null.clip_prob, block, mask)
+    if clipped is None:
+        clipped = clip_dominated(null, block, mask)
+    judged = mask & ~clipped
     ty = _channel(terms, Y)
-    blocks = block_test(diff[..., Y], ty, ref=e[..., Y], block=block, mask=mask, alpha=alpha)
-    blocks.p = _skew_adjusted(blocks, block_sum(third[..., Y], block, mask))
+    blocks = block_test(diff[..., Y], ty, ref=e[..., Y], block=block, mask=judged,
+                        alpha=alpha)
+    blocks.p = _skew_adjusted(blocks, block_sum(third[..., Y], block, judged))
     pooled = [p for name, (label, rmask) in regions.items()
               if (p := _pooled(name, label, diff[..., Y], ty, third[..., Y], e[..., Y],
                                m[..., Y], light[..., Y], mask & rmask, unclipped))]
@@ -217,8 +254,11 @@ def run_family(diff: np.ndarray, null: NullModel, terms: list[VarianceTerm], thi
     for p, a in zip(pooled, adj[int(tested.sum()):], strict=True):
         p.p_adj = float(a)
     radiance = block_test(diff[..., Y], ty, ref=e[..., Y], block=block, mask=unclipped)
+    n_clipped = int((block_sum(clipped.astype(np.float64), block) > 0).sum())
+    every = blocks if not n_clipped else block_test(diff[..., Y], ty, ref=e[..., Y],
+                                                    block=block, mask=mask, alpha=alpha)
     return Family(blocks, block_adj, pooled, alpha, radiance,
-                  block_sum(m[..., Y], block, mask))
+                  block_sum(m[..., Y], block, judged), n_clipped, every)
 
 
 def noise_ratio(diff: np.ndarray, terms: list[VarianceTerm], mask: np.ndarray,

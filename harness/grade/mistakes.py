@@ -128,8 +128,9 @@ class Fit:
 
 def deviance(families: Sequence[Family]) -> list[float]:
     """Each family's Gaussian deviance, −2 ln L up to a shared constant, of its luminance
-    block means: Σ z² + ln se² over the blocks every family tests with se > 0 (one set of
-    blocks for all, so the sums compare).
+    block means: Σ z² + ln se² over the blocks every family has with se > 0, those its
+    tests leave out as clipped included (Family.all_blocks: one set of blocks for all, so
+    the sums compare).
 
     Σ z² alone ranks hypotheses fairly only when they share one variance.  Each candidate
     has its own (its replicates' noise, and the submission's noise ratio ρ̂ measured
@@ -139,11 +140,12 @@ def deviance(families: Sequence[Family]) -> list[float]:
     candidate's.  The ln se² term makes it pay for the variance it needed."""
     if not families:
         return []
-    se = np.stack([f.blocks.se for f in families])
-    keep = np.logical_and.reduce([f.blocks.tested for f in families]) & (se > 0).all(axis=0)
+    blocks = [f.all_blocks or f.blocks for f in families]
+    se = np.stack([b.se for b in blocks])
+    keep = np.logical_and.reduce([b.tested for b in blocks]) & (se > 0).all(axis=0)
     out = []
-    for f, s in zip(families, se, strict=True):
-        z = f.blocks.estimate[keep] / s[keep]
+    for b, s in zip(blocks, se, strict=True):
+        z = b.estimate[keep] / s[keep]
         out.append(float(np.sum(z * z + np.log(s[keep] ** 2))))
     return out
 
