@@ -234,7 +234,7 @@ def test_a_fit_needing_far_more_noise_than_the_truth_does_not_fit():
         blocks = SimpleNamespace(se=np.ones(4), tested=np.ones(4, dtype=bool),
                                  estimate=np.zeros(4))
         return SimpleNamespace(reject=reject, p_family=1e-9 if reject else 0.5, blocks=blocks,
-                               all_blocks=None)
+                               all_blocks=blocks)
 
     far = Fit("white", "every pixel clips", family(False), 1.5 * NOISE_SLACK)
     other = Fit("other", "another mistake", family(True), 1.0)

@@ -138,7 +138,7 @@ def separation(grader: Grader, names: list[str]
             ok = grader.mask & np.isfinite(diff).all(axis=-1)
             fam = run_family(diff, null, null.terms, null.third, ok, grader.regions,
                              grader.block, grader.alpha)
-            b = fam.all_blocks or fam.blocks
+            b = fam.all_blocks
             z = (b.estimate / b.se)[b.tested & (b.se > 0)]
             apart[o] = float(np.sum(z * z))
         nearest = min(apart, key=apart.get)

@@ -504,8 +504,8 @@ def _region_words(p: Pooled) -> str:
 
 def _summary(g: Grade) -> str:
     fam = g.family
-    left = (f", {fam.clipped_blocks} more left out as clipped by every correct render"
-            if fam.clipped_blocks else "")
+    left = (f", {fam.clipped_blocks} more left out: clipped, a rare dip below the clip "
+            f"could decide them" if fam.clipped_blocks else "")
     test = (f"{fam.n_tests} tests ({fam.blocks.n_tests} blocks of {fam.blocks.block}×"
             f"{fam.blocks.block} px{left}, and pooled regions), Holm family-wise α = "
             f"{g.alpha:g}")

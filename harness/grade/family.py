@@ -88,11 +88,11 @@ class Family:
     alpha: float
     radiance_blocks: BlockTest      # the luminance blocks on their unclipped blocks only
     block_sensitivity: np.ndarray   # Σ m per block: what a radiance scale moves there
-    clipped_blocks: int = 0         # blocks left out as mostly always clipped (clip_dominated)
-    # Every block, those left out as clipped too: what known mistakes are ranked on
+    clipped_blocks: int             # blocks left out: a dip below the clip could decide them
+    # Every block, those left out too: what known mistakes are ranked on
     # (harness.grade.mistakes.deviance: a likelihood, not a test), so that a candidate whose
     # every block clips is still compared on the blocks the others are.
-    all_blocks: BlockTest | None = None
+    all_blocks: BlockTest
 
     @property
     def n_tests(self) -> int:

@@ -140,7 +140,7 @@ def deviance(families: Sequence[Family]) -> list[float]:
     candidate's.  The ln se² term makes it pay for the variance it needed."""
     if not families:
         return []
-    blocks = [f.all_blocks or f.blocks for f in families]
+    blocks = [f.all_blocks for f in families]
     se = np.stack([b.se for b in blocks])
     keep = np.logical_and.reduce([b.tested for b in blocks]) & (se > 0).all(axis=0)
     out = []
