@@ -4,7 +4,9 @@ Per block of pixels, and pooled over regions (whole image, lit and shadowed halv
 colour channel), the mean of g(submission) − E[g] is tested against the calibrated variance
 (harness.stats.block_test); all those tests form one family, Holm-corrected at family-wise
 α.  Path-tracing noise is right-skewed (fireflies), so each p-value is the larger of
-Student's and a Pearson type III one with the noise's measured skewness.
+Student's and a Pearson type III one with the noise's measured skewness.  A block that a
+correct render's rare dips below the clip could decide is left to the pooled tests
+(`clip_dominated`).
 """
 
 from __future__ import annotations
