@@ -58,8 +58,8 @@ Variance of g(submission) − Ê[g], four independent terms:
    hundred shows).  There term 1 is taken no smaller than Var[min(X, clip)] for X normal
    with the replicates' radiance mean and variance (`clipped_variance`).  That normal's
    tail is far thinner than a correct render's dips (harness.grade.family.clip_dominated
-   has the measurement), so a block made mostly of such pixels is not tested on its own;
-   elsewhere a dip is one small deviation among many.
+   has the measurement), so a block whose clipped pixels could dip by more than its own
+   noise is not tested on its own; elsewhere a dip is one small deviation among many.
 
 A submission noisier than ours (fewer samples, another estimator) clips more often, so near
 the clip its E[g] is lower, not only its variance higher: `NullModel.widened` rebuilds the
