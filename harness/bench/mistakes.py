@@ -274,6 +274,7 @@ def run(size: Size, *, trials: int, cache_dir: Path, truth: str, names: list[str
          **{n: trial_seed(seed_base, si, trial, trials, slot[n]) for n in chosen}},
         {n: rows[n]["detectable"][path.stem]["close"] for n in chosen}))
         for trial in range(start, trials) for si, path, chosen in scenes}
+    key_of = {task.label: key for key, task in tasks.items()}
     results: dict[tuple[int, int], dict] = {}
     trial = start
     # Tasks finish in any order; a round is counted, logged and kept once all its scenes
@@ -281,7 +282,7 @@ def run(size: Size, *, trials: int, cache_dir: Path, truth: str, names: list[str
     for d in executor.map(tasks.values(), desc="scene trials"):
         if not d.ok:
             raise UserError(f"{d.task.label} failed: {d.error}", where="harness.bench")
-        results[next(key for key, t in tasks.items() if t is d.task)] = d.value
+        results[key_of[d.task.label]] = d.value
         while trial < trials and all((trial, si) in results for si, _, _ in scenes):
             for si, path, chosen in scenes:
                 res = results.pop((trial, si))
