@@ -98,6 +98,8 @@ BOUNDS: dict[str, Bound] = {
     "--big": Bound(int, 0, 1 << 26),            # 0: no build-time scene
     "--trials": Bound(int, 1, 100_000),
     "--course-power": Bound(int, 1, 10_000),
+    "--calibrations": Bound(int, 1, 1000),
+    "--submissions": Bound(int, 1, 10_000),
     "--examples": Bound(int, 1, 1 << 20),       # hypothesis examples per unit of share
 }
 

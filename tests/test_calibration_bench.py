@@ -121,6 +121,18 @@ def test_configs_on_a_pool_give_the_same_rows(result, root):
         [{k: v for k, v in c.items() if k not in drop} for c in result["configs"]]
 
 
+def test_grader_calibrations_on_a_pool_give_the_same_counts(result, root):
+    """Each calibration is a task (`calibration_trials`): on two workers, and for a subset
+    of the kinds, the counts are the inline run's."""
+    from harness.executor import make_executor
+
+    run, config = cal.grader_setting(PRESET)
+    kinds = ("correct", "global_0.05")
+    with make_executor("local", workers=2) as pool:
+        g = cal.grader_trials(run, config, TINY, ref_cache=root / "ref", cache=root / "trials",
+                              kinds=kinds, executor=pool)
+    assert g["kinds"] == {k: result["grader"]["kinds"][k] for k in kinds}
+
 def test_each_stage_counts_the_p_values_of_the_trials_that_reached_it():
     """Stage k's QQ tail is over every trial that rendered stage k; the last stage's over
     the blocks the skewness rule trusts only (where a rejection is `biased`), and a tail

@@ -31,7 +31,10 @@ uses them), and prints and writes (`calibration.json`) for each planned config:
   binary encodes them) graded by `calibrations` independently calibrated graders (each its
   own K replicates), so the false-alarm rate is one over calibrations too, also for correct
   submissions noisier than ours (a quarter of the spp); and the rate of `biased` for 1–5%
-  transport-only biases, globally and in one quadrant.  `--course-power N` measures the
+  transport-only biases, globally and in one quadrant; one task per calibration.
+  `--grader-only` runs this part alone, `--calibrations`, `--submissions` and `--kinds`
+  size it: a false-alarm rate exact at α = 0.01 shows about 2 alarms in 200 trials, and
+  its 95% bound comes down to 1.5·α only after about 1,100.  `--course-power N` measures the
   same at the course's view (CBspheres_lambertian `-s 64 -l 4 -m 5 -r 480 360`, N
   submissions per calibration): the grader's power where homework is graded.  The
   scene's light is clipped in every PNG, so the near-clip case is in all of them.
@@ -369,12 +372,47 @@ def detected_at(rates: dict[str, float | None], level: float) -> float | None:
     return pts[0][0] if pts and pts[0][1] >= level else None
 
 
+GRADER_KINDS = ("correct", "noisier", *(f"{where}_{b:g}" for where in ("global", "quadrant")
+                                         for b in GRADER_BIASES))
+
+
 def grader_trials(run: SceneRun, config: Config, size: Size, *, ref_cache: Path,
-                  trial_seed: int = TRIAL_SEED, cache: Path = CACHE) -> dict:
-    """Correct and darker PNG submissions, each graded by `size.calibrations` independently
-    calibrated graders.  Another `trial_seed` moves the submissions' seeds and the
-    calibrations' replicate seeds by as much, so a run on fresh trial seeds is fresh here
-    too."""
+                  trial_seed: int = TRIAL_SEED, cache: Path = CACHE,
+                  kinds: tuple[str, ...] = GRADER_KINDS,
+                  executor: Executor | None = None) -> dict:
+    """Correct and darker PNG submissions (`kinds` of GRADER_KINDS), each graded by
+    `size.calibrations` independently calibrated graders, one task per calibration on
+    executor (default: in this process).  Another `trial_seed` moves the submissions'
+    seeds and the calibrations' replicate seeds by as much, so a run on fresh trial seeds
+    is fresh here too."""
+    render_reference(run, config, reference_spp(config.spp, grading=True),
+                     cache_dir=ref_cache)   # into the cache here, not once per worker
+    tasks = [Task(f"{run.name} / calibration {c}", calibration_trials,
+                  (run.path, run.view, config, c, size.submissions, kinds, ref_cache,
+                   trial_seed, cache))
+             for c in range(size.calibrations)]
+    counts = {k: {"biased": 0, "cannot tell": 0, "n": 0} for k in kinds}
+    for d in (executor or Executor()).map(tasks, desc="calibrations"):
+        if not d.ok:
+            raise UserError(f"{d.task.label} failed: {d.error}", where="harness.bench")
+        for kind, v in d.value.items():
+            for field in v:
+                counts[kind][field] += v[field]
+    for v in counts.values():
+        v["rate"] = v["biased"] / v["n"] if v["n"] else 0.0
+        v["upper_95"] = upper_bound(v["biased"], v["n"])
+    return {"config": str(config), "trial_seed": trial_seed, "calibrations": size.calibrations,
+            "submissions_per_calibration": size.submissions, "alpha": 0.01, "kinds": counts}
+
+
+def calibration_trials(path: Path, view: tuple[int, int] | None, config: Config, c: int,
+                       submissions: int, kinds: tuple[str, ...], ref_cache: Path,
+                       trial_seed: int, cache: Path) -> dict:
+    """Calibration c's verdict counts per kind: its own K replicates, and `submissions`
+    correct renders under their own seeds, each graded as every kind asks (a transport-only
+    bias b outside the pixels that see a light, everywhere or in the lower-left quadrant; a
+    quarter of the spp for `noisier`).  A task of plain data."""
+    run = SceneRun.load(path, view=view)
     shift = trial_seed - TRIAL_SEED
     ref = render_reference(run, config, reference_spp(config.spp, grading=True),
                            cache_dir=ref_cache)
@@ -382,33 +420,30 @@ def grader_trials(run: SceneRun, config: Config, size: Size, *, ref_cache: Path,
     h, w = config.height, config.width
     quadrant = np.zeros((h, w), bool)
     quadrant[h // 2:, : w // 2] = True
-    kinds = {"correct": (0.0, None), "noisier": (0.0, None)}  # noisier: a quarter of the spp
-    kinds.update({f"global_{b:g}": (b, None) for b in GRADER_BIASES})
-    kinds.update({f"quadrant_{b:g}": (b, quadrant) for b in GRADER_BIASES})
+    cal = calibrate(run.scene, config, k=16, cache_dir=cache / "grader",
+                    render_fn=lambda cfg: render_ours(run, cfg).mean,
+                    seed_base=GRADER_SEED + shift + 64 * c)
+    grader = Grader(ref, cal, config=config)
     counts = {k: {"biased": 0, "cannot tell": 0, "n": 0} for k in kinds}
-    for c in range(size.calibrations):
-        cal = calibrate(run.scene, config, k=16, cache_dir=cache / "grader",
-                        render_fn=lambda cfg: render_ours(run, cfg).mean,
-                        seed_base=GRADER_SEED + shift + 64 * c)
-        grader = Grader(ref, cal, config=config)
-        for s in range(size.submissions):
-            seed = trial_seed + 10_000 * (c + 1) + s
-            mean = render_ours(run, config.with_(seed=seed)).mean
-            noisy = render_ours(run, config.with_(seed=seed, spp=max(1, config.spp // 4))).mean
-            for kind, (b, where) in kinds.items():
-                f = np.where((where if where is not None else True) & ~keep, 1 - b, 1.0)
-                codes = encode_cs184((noisy if kind == "noisier" else mean) * f[..., None])
-                sub = Submission(Path(f"{kind}-{c}-{s}.png"), "png",
-                                 with_luminance(code_values(codes)), codes)
-                verdict = grader.grade(sub).verdict
-                counts[kind]["n"] += 1
-                if verdict in ("biased", "cannot tell"):
-                    counts[kind][verdict] += 1
-    for v in counts.values():
-        v["rate"] = v["biased"] / v["n"] if v["n"] else 0.0
-        v["upper_95"] = upper_bound(v["biased"], v["n"])
-    return {"config": str(config), "trial_seed": trial_seed, "calibrations": size.calibrations,
-            "submissions_per_calibration": size.submissions, "alpha": 0.01, "kinds": counts}
+    for s in range(submissions):
+        seed = trial_seed + 10_000 * (c + 1) + s
+        renders = {}
+        for kind in kinds:
+            noisy = kind == "noisier"
+            if noisy not in renders:
+                spp = max(1, config.spp // 4) if noisy else config.spp
+                renders[noisy] = render_ours(run, config.with_(seed=seed, spp=spp)).mean
+            where, _, b = kind.rpartition("_")
+            b = float(b) if where else 0.0
+            f = np.where((quadrant if where == "quadrant" else True) & ~keep, 1 - b, 1.0)
+            codes = encode_cs184(renders[noisy] * f[..., None])
+            sub = Submission(Path(f"{kind}-{c}-{s}.png"), "png",
+                             with_luminance(code_values(codes)), codes)
+            verdict = grader.grade(sub).verdict
+            counts[kind]["n"] += 1
+            if verdict in ("biased", "cannot tell"):
+                counts[kind][verdict] += 1
+    return counts
 
 
 def scene_paths(glossy: bool = True) -> list[Path]:
@@ -471,14 +506,19 @@ def run_bench(size: Size, preset: Preset, *, ref_cache: Path = caches.REFERENCE,
     result["pooled"] = pooled(result["configs"])
     print(_pooled_line(result["pooled"]), flush=True)
     if grader:
-        run = SceneRun.load(bundled_scenes()[0].parent / "cornell_spheres.dae",
-                            view=preset.view)
-        cfg = run.plan(preset).configs[1].config  # direct_light
+        run, cfg = grader_setting(preset)
         result["grader"] = grader_trials(run, cfg, size, ref_cache=ref_cache,
-                                         trial_seed=trial_seed, cache=cache)
+                                         trial_seed=trial_seed, cache=cache,
+                                         executor=executor)
         print(_grader_lines(result["grader"]), flush=True)
     result["seconds"] = time.perf_counter() - t0
     return result
+
+
+def grader_setting(preset: Preset) -> tuple[SceneRun, Config]:
+    """Where the full run measures the grader: cornell_spheres direct_light at `preset`."""
+    run = SceneRun.load(bundled_scenes()[0].parent / "cornell_spheres.dae", view=preset.view)
+    return run, run.plan(preset).configs[1].config  # direct_light
 
 
 def pooled(configs: list[dict]) -> dict:
@@ -548,9 +588,23 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--out", type=Path, default=SOURCE,
                     help="the JSON to write (default: %(default)s, which the report reads)")
     ap.add_argument("--no-grader", action="store_true", help="only the gates")
+    ap.add_argument("--grader-only", action="store_true",
+                    help="only the grader's trials (cornell_spheres direct_light at the "
+                         "preset's view), written as the \"grader\" entry of --out beside "
+                         "the gates' figures already there")
     ap.add_argument("--course-power", type=limits.flag("--course-power"), metavar="N",
                     help="only the grader at the course's view, N submissions for each of 2 "
-                         "calibrations; kept beside the gates' figures in --out")
+                         "calibrations (or --calibrations); kept beside the gates' figures "
+                         "in --out")
+    ap.add_argument("--calibrations", type=limits.flag("--calibrations"), metavar="N",
+                    help="the grader's independent calibrations (default: 8)")
+    ap.add_argument("--submissions", type=limits.flag("--submissions"), metavar="N",
+                    help="correct renders graded by each calibration (default: 6 with "
+                         "--quick, else 25)")
+    ap.add_argument("--kinds", nargs="+", choices=GRADER_KINDS, default=GRADER_KINDS,
+                    metavar="KIND", help="the grader's submissions: correct, noisier, "
+                    "global_B or quadrant_B for B in "
+                    f"{', '.join(f'{b:g}' for b in GRADER_BIASES)} (default: all)")
     add_executor_arguments(ap)
     args = ap.parse_args(argv)
     if args.out.is_dir():
@@ -567,26 +621,43 @@ def main(argv: list[str]) -> int:
         size = replace(size, configs=tuple(args.configs))
     elif args.scenes and size.configs is not None:   # the quick configs on these scenes
         size = replace(size, configs=tuple(c.rpartition("/")[2] for c in size.configs))
+    if args.calibrations:
+        size = replace(size, calibrations=args.calibrations)
+    if args.submissions:
+        size = replace(size, submissions=args.submissions)
     t0 = time.perf_counter()
-    if args.course_power:
-        run = SceneRun.load(course_scenes_dir() / "sky" / "CBspheres_lambertian.dae")
-        power = grader_trials(run, Config.parse(COURSE_VIEW),
-                              Size(0, 0, None, 2, args.course_power, 0),
-                              ref_cache=caches.REFERENCE, trial_seed=args.trial_seed)
-        print(_grader_lines(power))
-        result = {**previous, "course_power": {**power, "seconds": time.perf_counter() - t0}}
-    else:
-        with from_args(args) as executor:
+    with from_args(args) as executor:
+        if args.course_power or args.grader_only:
+            key, run, config = _grader_setting(args)
+            if args.course_power:
+                size = replace(size, calibrations=args.calibrations or 2,
+                               submissions=args.course_power)
+            g = grader_trials(run, config, size, ref_cache=caches.REFERENCE,
+                              trial_seed=args.trial_seed, kinds=tuple(args.kinds),
+                              executor=executor)
+            print(_grader_lines(g))
+            result = {**previous, key: {**g, "seconds": time.perf_counter() - t0}}
+        else:
             result = run_bench(size, PRESETS[args.preset], scenes=args.scenes,
                                grader=not args.no_grader, trial_seed=args.trial_seed,
                                executor=executor)
-        result["size"] = "quick" if args.quick else "full"
-        if "course_power" in previous:
-            result["course_power"] = previous["course_power"]
+            result["size"] = "quick" if args.quick else "full"
+            if "course_power" in previous:
+                result["course_power"] = previous["course_power"]
     args.out.parent.mkdir(parents=True, exist_ok=True)
     write_text(args.out, jsonio.dumps(result, indent=1))
     print(f"{printable(str(args.out))}: written ({time.perf_counter() - t0:.0f} s)")
     return 0
+
+
+def _grader_setting(args) -> tuple[str, SceneRun, Config]:
+    """The record's key, the scene and the config of a grader-only run: the course's view
+    (--course-power) or the full run's own grader setting (--grader-only)."""
+    if args.course_power:
+        run = SceneRun.load(course_scenes_dir() / "sky" / "CBspheres_lambertian.dae")
+        return "course_power", run, Config.parse(COURSE_VIEW)
+    run, config = grader_setting(PRESETS[args.preset])
+    return "grader", run, config
 
 
 def _read(path: Path) -> dict:
