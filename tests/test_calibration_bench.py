@@ -83,6 +83,9 @@ def test_the_benchmark_measures_rates_bounds_and_power(result):
     assert result["grader"]["trial_seed"] == result["trial_seed"]  # its seeds move with it
     assert kinds["correct"]["n"] == TINY.calibrations * TINY.submissions
     assert kinds["global_0.05"]["biased"] == kinds["global_0.05"]["n"]
+    for v in kinds.values():   # biased at α: the family p-value at most α, so fewer at less
+        at = [v["biased_at"][f"{a:g}"] for a in cal.ALPHAS]
+        assert at[0] == v["biased"] and at == sorted(at, reverse=True)
 
 
 def test_pooled_false_alarms_count_a_config_of_the_same_flags_once():
@@ -121,9 +124,11 @@ def test_configs_on_a_pool_give_the_same_rows(result, root):
         [{k: v for k, v in c.items() if k not in drop} for c in result["configs"]]
 
 
-def test_grader_calibrations_on_a_pool_give_the_same_counts(result, root):
+def test_grader_calibrations_on_a_pool_give_the_same_counts_and_resume(result, root,
+                                                                       monkeypatch):
     """Each calibration is a task (`calibration_trials`): on two workers, and for a subset
-    of the kinds, the counts are the inline run's."""
+    of the kinds, the counts are the inline run's; run again, they come from the cache,
+    nothing graded."""
     from harness.executor import make_executor
 
     run, config = cal.grader_setting(PRESET)
@@ -132,6 +137,13 @@ def test_grader_calibrations_on_a_pool_give_the_same_counts(result, root):
         g = cal.grader_trials(run, config, TINY, ref_cache=root / "ref", cache=root / "trials",
                               kinds=kinds, executor=pool)
     assert g["kinds"] == {k: result["grader"]["kinds"][k] for k in kinds}
+
+    def no_grading(*args, **kwargs):
+        raise AssertionError("graded again")
+    monkeypatch.setattr(cal, "Grader", no_grading)
+    again = cal.grader_trials(run, config, TINY, ref_cache=root / "ref",
+                              cache=root / "trials", kinds=kinds)
+    assert again["kinds"] == g["kinds"]
 
 def test_each_stage_counts_the_p_values_of_the_trials_that_reached_it():
     """Stage k's QQ tail is over every trial that rendered stage k; the last stage's over

@@ -31,7 +31,8 @@ uses them), and prints and writes (`calibration.json`) for each planned config:
   binary encodes them) graded by `calibrations` independently calibrated graders (each its
   own K replicates), so the false-alarm rate is one over calibrations too, also for correct
   submissions noisier than ours (a quarter of the spp); and the rate of `biased` for 1–5%
-  transport-only biases, globally and in one quadrant; one task per calibration.
+  transport-only biases, globally and in one quadrant; one task per calibration, its
+  counts cached; the false alarms also at the smaller ALPHAS (a family p-value ≤ α).
   `--grader-only` runs this part alone, `--calibrations`, `--submissions` and `--kinds`
   size it: a false-alarm rate exact at α = 0.01 shows about 2 alarms in 200 trials, and
   its 95% bound comes down to 1.5·α only after about 1,100.  `--course-power N` measures the
@@ -59,6 +60,7 @@ import numpy as np
 from scipy import stats as sps
 
 from harness import caches, identity, jsonio
+from harness import grade as grade_module
 from harness.compare import Comparison, compare
 from harness.executor import Executor, Task, from_args
 from harness.executor import add_arguments as add_executor_arguments
@@ -391,16 +393,19 @@ def grader_trials(run: SceneRun, config: Config, size: Size, *, ref_cache: Path,
                   (run.path, run.view, config, c, size.submissions, kinds, ref_cache,
                    trial_seed, cache))
              for c in range(size.calibrations)]
-    counts = {k: {"biased": 0, "cannot tell": 0, "n": 0} for k in kinds}
+    counts = {k: _no_counts() for k in kinds}
     for d in (executor or Executor()).map(tasks, desc="calibrations"):
         if not d.ok:
             raise UserError(f"{d.task.label} failed: {d.error}", where="harness.bench")
         for kind, v in d.value.items():
-            for field in v:
-                counts[kind][field] += v[field]
+            for a, n in v.pop("biased_at").items():
+                counts[kind]["biased_at"][a] += n
+            for field, n in v.items():
+                counts[kind][field] += n
     for v in counts.values():
         v["rate"] = v["biased"] / v["n"] if v["n"] else 0.0
         v["upper_95"] = upper_bound(v["biased"], v["n"])
+        v["upper_95_at"] = {a: upper_bound(k, v["n"]) for a, k in v["biased_at"].items()}
     return {"config": str(config), "trial_seed": trial_seed, "calibrations": size.calibrations,
             "submissions_per_calibration": size.submissions, "alpha": 0.01, "kinds": counts}
 
@@ -411,8 +416,13 @@ def calibration_trials(path: Path, view: tuple[int, int] | None, config: Config,
     """Calibration c's verdict counts per kind: its own K replicates, and `submissions`
     correct renders under their own seeds, each graded as every kind asks (a transport-only
     bias b outside the pixels that see a light, everywhere or in the lower-left quadrant; a
-    quarter of the spp for `noisier`).  A task of plain data."""
+    quarter of the spp for `noisier`).  A task of plain data, whose counts are kept in
+    `cache` (keyed by the renderer's and the grader's sources): a cut run resumes, and a
+    run with more calibrations adds to those done."""
     run = SceneRun.load(path, view=view)
+    kept = _counts_cache(run, config, c, submissions, kinds, trial_seed, cache)
+    if kept.is_file():
+        return json.loads(kept.read_text())
     shift = trial_seed - TRIAL_SEED
     ref = render_reference(run, config, reference_spp(config.spp, grading=True),
                            cache_dir=ref_cache)
@@ -424,7 +434,7 @@ def calibration_trials(path: Path, view: tuple[int, int] | None, config: Config,
                     render_fn=lambda cfg: render_ours(run, cfg).mean,
                     seed_base=GRADER_SEED + shift + 64 * c)
     grader = Grader(ref, cal, config=config)
-    counts = {k: {"biased": 0, "cannot tell": 0, "n": 0} for k in kinds}
+    counts = {k: _no_counts() for k in kinds}
     for s in range(submissions):
         seed = trial_seed + 10_000 * (c + 1) + s
         renders = {}
@@ -439,11 +449,31 @@ def calibration_trials(path: Path, view: tuple[int, int] | None, config: Config,
             codes = encode_cs184(renders[noisy] * f[..., None])
             sub = Submission(Path(f"{kind}-{c}-{s}.png"), "png",
                              with_luminance(code_values(codes)), codes)
-            verdict = grader.grade(sub).verdict
+            grade = grader.grade(sub)
             counts[kind]["n"] += 1
-            if verdict in ("biased", "cannot tell"):
-                counts[kind][verdict] += 1
+            if grade.verdict in ("biased", "cannot tell"):
+                counts[kind][grade.verdict] += 1
+            for a in ALPHAS:   # biased at a smaller α: its family p-value at most α
+                counts[kind]["biased_at"][f"{a:g}"] += int(grade.p_value <= a)
+    kept.parent.mkdir(parents=True, exist_ok=True)
+    write_text(kept, json.dumps(counts))
     return counts
+
+
+def _counts_cache(run: SceneRun, config: Config, c: int, submissions: int,
+                  kinds: tuple[str, ...], trial_seed: int, cache: Path) -> Path:
+    key = identity.key({"format": FORMAT, "scene": identity.scene_digest(run.scene),
+                        "view": run.view, "config": config.key(), "calibration": c,
+                        "submissions": submissions, "kinds": list(kinds),
+                        "trial_seed": trial_seed, "renderer": identity.renderer_digest(),
+                        "grader": identity.renderer_digest(Path(grade_module.__file__).parent)})
+    return cache / "grader-counts" / f"{key}.json"
+
+
+def _no_counts() -> dict:
+    """One kind's verdict counts at the grader's α (0.01), and `biased` at each of ALPHAS."""
+    return {"biased": 0, "cannot tell": 0, "n": 0,
+            "biased_at": {f"{a:g}": 0 for a in ALPHAS}}
 
 
 def scene_paths(glossy: bool = True) -> list[Path]:
@@ -562,8 +592,12 @@ def _grader_lines(g: dict) -> str:
     lines = [f"grader, {g['config']}: {g['calibrations']} calibrations × "
              f"{g['submissions_per_calibration']} submissions, α = {g['alpha']}"]
     for kind, v in g["kinds"].items():
-        lines.append(f"  {kind:<14} biased {v['biased']}/{v['n']} ({v['rate']:.1%}, "
-                     f"≤{v['upper_95']:.3f}), cannot tell {v['cannot tell']}")
+        line = (f"  {kind:<14} biased {v['biased']}/{v['n']} ({v['rate']:.1%}, "
+                f"≤{v['upper_95']:.3f}), cannot tell {v['cannot tell']}")
+        if kind in ("correct", "noisier") and "biased_at" in v:  # false alarms at smaller α
+            line += "".join(f";  at α = {a}: {k} (≤{v['upper_95_at'][a]:.2g})"
+                            for a, k in v["biased_at"].items() if a != f"{g['alpha']:g}")
+        lines.append(line)
     return "\n".join(lines)
 
 

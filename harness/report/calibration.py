@@ -125,7 +125,11 @@ def _section(data: dict, folder: Path) -> dict:
 def _grader_rows(grader: dict | None) -> list[list[str]]:
     if not grader:
         return []
-    return [[kind, str(v["n"]), _rate(v, v["n"]), str(v["cannot tell"])]
+    def at(v: dict, a: str) -> str:   # records before biased_at have only α = 0.01
+        if a not in v.get("biased_at", {}):
+            return "—"
+        return _rate({"biased": v["biased_at"][a], "upper_95": v["upper_95_at"][a]}, v["n"])
+    return [[kind, str(v["n"]), _rate(v, v["n"]), at(v, "0.001"), str(v["cannot tell"])]
             for kind, v in grader["kinds"].items()]
 
 
