@@ -369,25 +369,18 @@ def test_block_skewness_matches_the_sample_theory():
     np.testing.assert_allclose(cmp.skewness, 2 / np.sqrt(64 * 64), rtol=0.3)
 
 
-def test_a_difference_of_renders_keeps_its_third_cumulant():
-    """A bounce-only reference is L(≤k) − L(≤k−1) (RenderResult.minus): its mean's third
-    cumulant is the two means' difference (k3/n² each), and the block skewness that the
-    test sees with it as the reference is the test's share minus that."""
+def test_the_references_third_cumulant_takes_its_share_of_a_blocks_skewness():
+    """A reference that carries its luminance moments (Mitsuba's Y2, Y3) is a mean with a
+    third cumulant of its own, k3/n²; the block skewness the test sees is the test's share
+    minus the reference's, and a reference without moments adds none."""
     rng = np.random.default_rng(5)
-    a = from_samples(rng.exponential(1.0, (16, 16, 96))[..., None] * ALBEDO)
-    b = from_samples(rng.exponential(0.3, (16, 16, 64))[..., None] * ALBEDO)
-    d = a.minus(b)
-    np.testing.assert_allclose(d.mean, a.mean - b.mean)
-    np.testing.assert_allclose(d.mean_variance, a.mean_variance + b.mean_variance)
-    np.testing.assert_allclose(compare.sample_k3(d) / 64**2,
-                               compare.sample_k3(a) / 96**2 - compare.sample_k3(b) / 64**2,
-                               rtol=1e-9, atol=1e-12)
+    ref = from_samples(rng.exponential(0.7, (16, 16, 64))[..., None] * ALBEDO)
     test = from_samples(rng.exponential(1.0, (16, 16, 32))[..., None] * ALBEDO)
-    cmp = compare.compare(test, d, block=8, measure=False)
-    share = compare.sample_k3(test) / 32**2 - compare.sample_k3(d) / 64**2
+    cmp = compare.compare(test, ref, block=8, measure=False)
+    share = compare.sample_k3(test) / 32**2 - compare.sample_k3(ref) / 64**2
     third = block_sum(share, 8, cmp.welch.mask)
     np.testing.assert_allclose(cmp.skewness, third / cmp.welch.var_sum**1.5, rtol=1e-9)
-    assert compare.sample_k3(a.minus(constant(ALBEDO))) is None   # no moments: none made up
+    assert compare.sample_k3(constant(ALBEDO)) is None   # no moments: none made up
     np.testing.assert_allclose(compare.LUMINANCE_WEIGHTS @ np.eye(3), [0.2126, 0.7152, 0.0722])
 
 

@@ -44,7 +44,7 @@ def _render(cornell, config):
 
 def sum_of(results: list[RenderResult]) -> RenderResult:
     """The sum of independent renders as one result: means add and so do the variances of
-    the means (moments synthesised at the smallest count, as RenderResult.minus does)."""
+    the means (moments synthesised at the smallest count)."""
     n = np.minimum.reduce([r.count for r in results])
     mean = sum(r.mean for r in results)
     var_mean = sum(r.mean_variance for r in results)
