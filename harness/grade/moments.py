@@ -190,6 +190,9 @@ def replicate_stats(reps: np.ndarray, widen: np.ndarray | None, png: bool,
 
 
 def _widen(widen: np.ndarray | None, reps: np.ndarray) -> np.ndarray:
+    """The widening per pixel as the kernels take it: a writable C array (a read-only one,
+    as np.broadcast_to gives, is another numba type: each kernel compiled twice, some
+    20 CPU s more on a cold start)."""
     if widen is None:
         return np.ones((1, 1, 3))
-    return np.ascontiguousarray(np.broadcast_to(widen, reps.shape[1:]), np.float64)
+    return np.array(np.broadcast_to(widen, reps.shape[1:]), np.float64, order="C")
