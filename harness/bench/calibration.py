@@ -631,7 +631,8 @@ def main(argv: list[str]) -> int:
                          "calibrations (or --calibrations); kept beside the gates' figures "
                          "in --out")
     ap.add_argument("--calibrations", type=limits.flag("--calibrations"), metavar="N",
-                    help="the grader's independent calibrations (default: 8)")
+                    help="the grader's independent calibrations (default: 8); calibration "
+                         "c grades renders of seeds --trial-seed + 10,000·(c + 1) + s")
     ap.add_argument("--submissions", type=limits.flag("--submissions"), metavar="N",
                     help="correct renders graded by each calibration (default: 6 with "
                          "--quick, else 25)")
@@ -676,8 +677,9 @@ def main(argv: list[str]) -> int:
                                grader=not args.no_grader, trial_seed=args.trial_seed,
                                executor=executor)
             result["size"] = "quick" if args.quick else "full"
-            if "course_power" in previous:
-                result["course_power"] = previous["course_power"]
+            for key in ("course_power", *(("grader",) if args.no_grader else ())):
+                if key in previous:   # measured by a grader-only run: kept
+                    result[key] = previous[key]
     args.out.parent.mkdir(parents=True, exist_ok=True)
     write_text(args.out, jsonio.dumps(result, indent=1))
     print(f"{printable(str(args.out))}: written ({time.perf_counter() - t0:.0f} s)")
