@@ -24,8 +24,8 @@ SOURCE = Path("reports") / "calibration.json"  # where the benchmark writes by d
 INJECTED_SOURCE = "injected.json"
 
 
-def _rate(v: dict, n: int) -> str:
-    return f"{v['biased']}/{n} (≤ {percent(v['upper_95'], '.1f', '%')})"
+def _rate(v: dict, n: int, fmt: str = ".1f") -> str:
+    return f"{v['biased']}/{n} (≤ {percent(v['upper_95'], fmt, '%')})"
 
 
 def _qq_plot(path: Path, configs: list[dict]) -> None:
@@ -128,7 +128,8 @@ def _grader_rows(grader: dict | None) -> list[list[str]]:
     def at(v: dict, a: str) -> str:   # records before biased_at have only α = 0.01
         if a not in v.get("biased_at", {}):
             return "—"
-        return _rate({"biased": v["biased_at"][a], "upper_95": v["upper_95_at"][a]}, v["n"])
+        return _rate({"biased": v["biased_at"][a], "upper_95": v["upper_95_at"][a]}, v["n"],
+                     ".2f")   # a bound near 0.15% must not read as 0.1% or 0.2%
     return [[kind, str(v["n"]), _rate(v, v["n"]), at(v, "0.001"), str(v["cannot tell"])]
             for kind, v in grader["kinds"].items()]
 
