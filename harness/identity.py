@@ -75,7 +75,8 @@ def camera_digest(camera: Camera | None) -> str | None:
 
 
 def renderer_digest(package_dir: Path | None = None) -> str:
-    """sha256 over the renderer package's Python sources (relative path and bytes)."""
+    """sha256 over a package's Python sources (relative path and bytes): the renderer's
+    unless package_dir names another."""
     root = Path(package_dir or Path(renderer.__file__).resolve().parent)
     h = hashlib.sha256(b"renderer-source")
     for path in sorted(root.rglob("*.py")):

@@ -50,6 +50,7 @@ renderer's source).
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import math
 import time
@@ -59,7 +60,7 @@ from pathlib import Path
 import numpy as np
 from scipy import stats as sps
 
-from harness import caches, identity, jsonio
+from harness import caches, identity, jsonio, stats
 from harness import grade as grade_module
 from harness.compare import Comparison, compare
 from harness.executor import Executor, Task, from_args
@@ -417,8 +418,8 @@ def calibration_trials(path: Path, view: tuple[int, int] | None, config: Config,
     correct renders under their own seeds, each graded as every kind asks (a transport-only
     bias b outside the pixels that see a light, everywhere or in the lower-left quadrant; a
     quarter of the spp for `noisier`).  A task of plain data, whose counts are kept in
-    `cache` (keyed by the renderer's and the grader's sources): a cut run resumes, and a
-    run with more calibrations adds to those done."""
+    `cache` (keyed by the renderer's, the grader's and harness.stats' sources): a cut run
+    resumes, and a run with more calibrations adds to those done."""
     run = SceneRun.load(path, view=view)
     kept = _counts_cache(run, config, c, submissions, kinds, trial_seed, cache)
     if kept.is_file():
@@ -466,7 +467,9 @@ def _counts_cache(run: SceneRun, config: Config, c: int, submissions: int,
                         "view": run.view, "config": config.key(), "calibration": c,
                         "submissions": submissions, "kinds": list(kinds),
                         "trial_seed": trial_seed, "renderer": identity.renderer_digest(),
-                        "grader": identity.renderer_digest(Path(grade_module.__file__).parent)})
+                        "grader": identity.renderer_digest(Path(grade_module.__file__).parent),
+                        # the grader's tests are harness.stats' block tests and p-values
+                        "stats": hashlib.sha256(Path(stats.__file__).read_bytes()).hexdigest()})
     return cache / "grader-counts" / f"{key}.json"
 
 
