@@ -4,7 +4,10 @@ Default: CBspheres_lambertian at 480×360, `-s 64 -l 4 -m 5`, ours against Mitsu
 `path` integrator (max_depth 6) in its `llvm_ad_rgb` variant on the same scene export
 and camera.  Both sides are timed 1 + `--repeat` times in this process: the first render
 includes the JIT (numba compiling or loading its cache; Dr.Jit tracing and compiling its
-kernel), the best of the others (wall and CPU seconds each) is warm.  The ratios compare
+kernel), the best of the others (wall and CPU seconds each) is warm.  Before them, unless
+`--no-cold`, the cold start of a fresh install: the CLI in a child process with an empty
+numba cache (`COLD_FLAGS`, a tiny image, so the figure is numba compiling every kernel
+the scene needs, not rendering), timed in wall and the child's CPU seconds.  The ratios compare
 like with like, in wall time and in CPU seconds (the latter barely moves when other
 processes share the cores).  The CS184 staff binary's figure for
 the same settings (42 s on 2 threads, measured on this kind of machine) is printed for
@@ -14,7 +17,12 @@ reference.
 from __future__ import annotations
 
 import math
+import os
+import resource
 import statistics
+import subprocess
+import sys
+import tempfile
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -39,6 +47,8 @@ from scenes.make_scenes import course_scenes_dir
 
 STAFF_SECONDS = 42.0  # the CS184 staff binary, same scene and flags, 2 threads, measured
 DEFAULT_FLAGS = "-s 64 -l 4 -m 5 -r 480 360"
+COLD_FLAGS = "-t 2 -s 1 -r 64 48"
+COLD_GOAL_S = 60.0
 
 
 def default_scene() -> Path:
@@ -54,6 +64,27 @@ def _timed(out: dict, k: int, start: float, cpu: float) -> None:
     else:
         out["warm_s"] = min(out.get("warm_s", math.inf), wall)
         out["warm_cpu_s"] = min(out.get("warm_cpu_s", math.inf), cpu)
+
+
+def bench_cold(scene_path: Path, flags: str = COLD_FLAGS) -> dict:
+    """The first render after a fresh install: `python -m renderer FLAGS` in a child whose
+    NUMBA_CACHE_DIR is an empty folder, so every kernel compiles, as on a new clone.  The
+    child's interpreter start and imports are in the figure too, as a user waits for them."""
+    with tempfile.TemporaryDirectory(prefix="cold-numba-") as tmp:
+        env = {**os.environ, "NUMBA_CACHE_DIR": tmp}
+        cmd = [sys.executable, "-m", "renderer", *flags.split(), "-f",
+               str(Path(tmp) / "cold.png"), str(scene_path)]
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
+        start = time.perf_counter()
+        done = subprocess.run(cmd, env=env, capture_output=True, text=True)
+        wall = time.perf_counter() - start
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if done.returncode != 0:
+        tail = (done.stderr.strip().splitlines() or ["no message"])[-1]
+        raise UserError(f"the cold render failed (exit {done.returncode}): {tail}",
+                        where="bench render --cold")
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return {"flags": flags, "cold_install_s": wall, "cold_install_cpu_s": cpu}
 
 
 def bench_ours(scene, config: Config, repeat: int) -> dict:
@@ -122,8 +153,13 @@ def series_seconds(scene: Scene, camera: Camera, config: Config, spps: Sequence[
     return {"spp": list(spps), "repeat": repeat, "ours": ours, "mitsuba": mits}
 
 
-def report(config: Config, scene_path: Path, ours: dict, mits: dict | None) -> str:
+def report(config: Config, scene_path: Path, ours: dict, mits: dict | None,
+           cold: dict | None = None) -> str:
     lines = [f"render bench: {printable(scene_path.name)} {config}"]
+    if cold:
+        lines.append(f"  ours     fresh install (empty numba cache, `python -m renderer "
+                     f"{cold['flags']}`): {cold['cold_install_s']:.1f} s wall, "
+                     f"{cold['cold_install_cpu_s']:.1f} CPU s (goal < {COLD_GOAL_S:.0f} s)")
     lines.append(f"  ours     first render (incl. JIT) {ours['cold_s']:7.2f} s   warm (best "
                  f"of {ours['repeat']}) "
                  f"{ours['warm_s']:7.2f} s   {ours['rays'] / 1e6:.1f} M rays, "
@@ -152,6 +188,8 @@ def main(argv: list[str]) -> int:
     p.add_argument("--repeat", type=limits.flag("--repeat"), default=3,
                    help="warm renders per side after the first, best kept [3]")
     p.add_argument("--no-mitsuba", action="store_true", help="time only our renderer")
+    p.add_argument("--no-cold", action="store_true",
+                   help="skip the fresh-install cold start (an empty numba cache)")
     p.add_argument("--json", help="also write the figures as JSON here")
     args = p.parse_args(argv)
     scene_path = Path(args.scene) if args.scene else default_scene()
@@ -160,12 +198,13 @@ def main(argv: list[str]) -> int:
                         path=str(scene_path))
     config = Config.parse(args.flags)
     scene = collada.load(scene_path)
+    cold = None if args.no_cold else bench_cold(scene_path)
     ours = bench_ours(scene, config, args.repeat)
     mits = None if args.no_mitsuba else bench_mitsuba(scene, config, args.repeat)
-    print(report(config, scene_path, ours, mits))
+    print(report(config, scene_path, ours, mits, cold))
     if args.json:
         write_text(args.json, jsonio.dumps({"scene": str(scene_path), "config": str(config),
-                                            "ours": ours, "mitsuba": mits,
+                                            "cold": cold, "ours": ours, "mitsuba": mits,
                                             "staff_s": STAFF_SECONDS}, indent=2) + "\n")
     return 0
 
