@@ -35,3 +35,18 @@ def test_a_failed_cold_render_is_a_user_error(monkeypatch, tmp_path):
                         subprocess.CompletedProcess(cmd, 2, "", "x.dae: no scene\n"))
     with pytest.raises(UserError, match="cold render failed .exit 2.: x.dae: no scene"):
         bench.bench_cold(tmp_path / "x.dae")
+
+
+def test_render_sides_take_turns(monkeypatch):
+    calls = []
+
+    def side(name):
+        return lambda scene, config, camera: ({}, lambda k: calls.append((name, k)))
+
+    monkeypatch.setattr(bench, "our_side", side("ours"))
+    monkeypatch.setattr(bench, "mitsuba_side", side("mitsuba"))
+    monkeypatch.setattr(bench, "place", lambda scene, w, h: None)
+    ours, mits = bench.bench_sides(None, Config.parse("-s 1"), 2)
+    assert calls == [(n, k) for k in range(3) for n in ("ours", "mitsuba")]
+    assert ours["repeat"] == mits["repeat"] == 2
+    assert {"cold_s", "warm_s", "cold_cpu_s", "warm_cpu_s"} <= ours.keys() & mits.keys()

@@ -12,6 +12,9 @@ take a few hundredths of a second, and the ratio moved by 0.1 or more between ru
 random rays with origins uniform in the objects' bounding box and directions uniform on
 the sphere (seeded).  Each timing is the best of `--repeat` runs after a warm-up run (numba
 compiles or loads its cache, Dr.Jit traces its kernel), so both sides are measured warm.
+The SAH tree's and Mitsuba's runs alternate, one of each per round, so a change in the
+machine's speed while the bench runs (a shared VM's neighbours) lands on both sides of
+the ratio alike instead of on one.
 Brute force runs on as many random rays as `--brute-budget` primitive tests allow, and
 is skipped (with the reason) when that is under 1,000 rays.
 
@@ -111,18 +114,23 @@ def image_passes(one_image: int, n_rays: int) -> int:
     return max(1, -(-n_rays // max(one_image, 1)))
 
 
-def best_time(fn: Callable[[], object], repeat: int) -> tuple[float, float]:
-    """Best wall time and best process CPU time (all threads) of `repeat` calls after one
-    warm-up call.  On a machine shared with other work the wall time grows; rays per
-    CPU-second times the thread count estimates the unshared figure."""
-    fn()
-    wall = cpu = math.inf
-    for _ in range(repeat):
-        t0, c0 = time.perf_counter(), time.process_time()
+def best_times(fns: dict[str, Callable[[], object]], repeat: int
+               ) -> dict[str, tuple[float, float]]:
+    """Best wall time and best process CPU time (all threads) of each function over
+    `repeat` rounds, after one warm-up call of each.  A round calls every function once, in
+    turn, so functions compared by a ratio are timed under the same conditions.  On a
+    machine shared with other work the wall time grows; rays per CPU-second times the
+    thread count estimates the unshared figure."""
+    for fn in fns.values():
         fn()
-        wall = min(wall, time.perf_counter() - t0)
-        cpu = min(cpu, time.process_time() - c0)
-    return wall, cpu
+    best = {k: (math.inf, math.inf) for k in fns}
+    for _ in range(repeat):
+        for k, fn in fns.items():
+            t0, c0 = time.perf_counter(), time.process_time()
+            fn()
+            wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+            best[k] = (min(best[k][0], wall), min(best[k][1], cpu))
+    return best
 
 
 def _rates(out: dict, key: str, n: int, seconds: tuple[float, float]) -> None:
@@ -130,27 +138,27 @@ def _rates(out: dict, key: str, n: int, seconds: tuple[float, float]) -> None:
     out[f"{key}_mrays_per_cpu_s"] = n / seconds[1] / 1e6
 
 
-def bench_ours(scene: Scene, method: str, primary, rays, repeat: int) -> dict:
+def our_traces(scene: Scene, method: str, primary, rays) -> tuple[dict, dict]:
+    """Our BVH of `method` built: its figures, and the primary- and random-ray traces to
+    time."""
     t0 = time.perf_counter()
     acc = build_accel(scene, method)
     build_s = time.perf_counter() - t0
     (po, pd, tmin, tmax), (ro, rd) = primary, rays
     out = {"method": method, "build_s": build_s, "nodes": acc.n_nodes, "depth": acc.depth,
            "records": acc.n_records, "random_rays": int(len(ro))}
-    _rates(out, "primary", len(po), best_time(lambda: trace_rays(acc, po, pd, tmin, tmax),
-                                              repeat))
-    _rates(out, "random", len(ro), best_time(lambda: trace_rays(acc, ro, rd, 0.0, math.inf),
-                                             repeat))
     m = min(len(ro), 200_000)
     _, prim, counts = trace_rays_counted(acc, ro[:m], rd[:m], 0.0, math.inf)
     out["nodes_per_ray"] = float(counts[:, 0].mean())
     out["tests_per_ray"] = float(counts[:, 1].mean())
     out["hit_fraction"] = float((prim >= 0).mean())
-    return out
+    return out, {"primary": (len(po), lambda: trace_rays(acc, po, pd, tmin, tmax)),
+                 "random": (len(ro), lambda: trace_rays(acc, ro, rd, 0.0, math.inf))}
 
 
-def bench_mitsuba(scene: Scene, camera: Camera, primary, rays, repeat: int) -> dict:
-    """Mitsuba's intersection on the same rays (float32, as its variants trace)."""
+def mitsuba_traces(scene: Scene, camera: Camera, primary, rays) -> tuple[dict, dict]:
+    """Mitsuba's intersection on the same rays (float32, as its variants trace): its
+    figures, and `ray_intersect_preliminary` and `ray_intersect` of both batches to time."""
     import drjit as dr  # deferred with Mitsuba: --no-mitsuba runs without loading it
 
     if mitsuba_variant() != "llvm_ad_rgb":
@@ -177,13 +185,23 @@ def bench_mitsuba(scene: Scene, camera: Camera, primary, rays, repeat: int) -> d
 
     (po, pd, _, tmax), (ro, rd) = primary, rays
     out = {"variant": mitsuba_variant(), "threads": dr.thread_count(), "load_s": load_s}
+    timed = {}
     for name, o, d, maxt in (("primary", po, pd, tmax), ("random", ro, rd, math.inf)):
         ray = make(o, d, maxt)
         for kind, full in (("preliminary", False), ("full", True)):
-            timing = best_time(lambda ray=ray, full=full: run(ray, full), repeat)
-            _rates(out, f"{name}_{kind}", len(o), timing)
+            timed[f"{name}_{kind}"] = (len(o), lambda ray=ray, full=full: run(ray, full))
         out[f"{name}_hit_fraction"] = float(np.isfinite(np.asarray(run(ray, False).t)).mean())
-    return out
+    return out, timed
+
+
+def time_rates(sides: list[tuple[dict, dict]], repeat: int) -> None:
+    """Time every side's traces in alternating rounds (`best_times`) and write each one's
+    M rays/s, wall and per CPU-second, into that side's figures."""
+    fns = {(i, k): fn for i, (_, timed) in enumerate(sides) for k, (_, fn) in timed.items()}
+    best = best_times(fns, repeat)
+    for i, (out, timed) in enumerate(sides):
+        for k, (n, _) in timed.items():
+            _rates(out, k, n, best[i, k])
 
 
 def bench_scene(name: str, scene: Scene, *, n_rays: int, brute_budget: float, repeat: int,
@@ -208,12 +226,16 @@ def bench_scene(name: str, scene: Scene, *, n_rays: int, brute_budget: float, re
                 continue
             sub = (rays[0][:m], rays[1][:m])
             step = -(-len(po) // m)  # every step-th pixel of one pass: rows spread over it
-            res["methods"].append(bench_ours(scene, method,
-                                             (po[::step], pd[::step], *primary[2:]), sub, 1))
+            sides = [our_traces(scene, method, (po[::step], pd[::step], *primary[2:]), sub)]
+            time_rates(sides, 1)
         else:
-            res["methods"].append(bench_ours(scene, method, primary, rays, repeat))
+            sides = [our_traces(scene, method, primary, rays)]
+            if method == "sah" and mitsuba:  # the ratio's other side, timed in alternation
+                sides.append(mitsuba_traces(scene, camera, primary, rays))
+                res["mitsuba"] = sides[1][0]
+            time_rates(sides, repeat)
+        res["methods"].append(sides[0][0])
     if mitsuba:
-        res["mitsuba"] = bench_mitsuba(scene, camera, primary, rays, repeat)
         sah = next(r for r in res["methods"] if r["method"] == "sah")
         mit = res["mitsuba"]
         res["ratio_sah_over_mitsuba"] = {
@@ -310,7 +332,8 @@ def bench_big_build(n_triangles: int, n_rays: int) -> dict:
         out[f"{method}_build_s"] = time.perf_counter() - t0
         out[f"{method}_depth"] = acc.depth
         if method == "sah":
-            wall = best_time(lambda acc=acc: trace_rays(acc, *rays, 0.0, math.inf), 1)[0]
+            wall = best_times({"": lambda acc=acc: trace_rays(acc, *rays, 0.0, math.inf)},
+                              1)[""][0]
             out["random_mrays"] = n_rays / wall / 1e6
             peak = _proc_status_kib("VmHWM") if held is not None else None
             if peak is not None:

@@ -2,16 +2,17 @@
 
 Default: CBspheres_lambertian at 480×360, `-s 64 -l 4 -m 5`, ours against Mitsuba 3's
 `path` integrator (max_depth 6) in its `llvm_ad_rgb` variant on the same scene export
-and camera.  Both sides are timed 1 + `--repeat` times in this process: the first render
-includes the JIT (numba compiling or loading its cache; Dr.Jit tracing and compiling its
-kernel), the best of the others (wall and CPU seconds each) is warm.  Before them, unless
-`--no-cold`, the cold start of a fresh install: the CLI in a child process with an empty
-numba cache (`COLD_FLAGS`, a tiny image, so the figure is numba compiling every kernel
-the scene needs, not rendering), timed in wall and the child's CPU seconds.  The ratios compare
-like with like, in wall time and in CPU seconds (the latter barely moves when other
-processes share the cores).  The CS184 staff binary's figure for
-the same settings (42 s on 2 threads, measured on this kind of machine) is printed for
-reference.
+and camera.  Both sides are timed 1 + `--repeat` times in this process, taking turns (one
+render each per round, so a change in a shared machine's speed lands on both sides of the
+ratio alike): the first render includes the JIT (numba compiling or loading its cache;
+Dr.Jit tracing and compiling its kernel), the best of the others (wall and CPU seconds
+each) is warm.  Before them, unless `--no-cold`, the cold start of a fresh install: the
+CLI in a child process with an empty numba cache (`COLD_FLAGS`, a tiny image, so the
+figure is numba compiling every kernel the scene needs, not rendering), timed in wall and
+the child's CPU seconds.  The ratios compare like with like, in wall time and in CPU
+seconds (the latter barely moves when other processes share the cores).  The CS184 staff
+binary's figure for the same settings (42 s on 2 threads, measured on this kind of
+machine) is printed for reference.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -87,36 +88,50 @@ def bench_cold(scene_path: Path, flags: str = COLD_FLAGS) -> dict:
     return {"flags": flags, "cold_install_s": wall, "cold_install_cpu_s": cpu}
 
 
-def bench_ours(scene, config: Config, repeat: int) -> dict:
-    camera = place(scene, config.width, config.height)
-    out = {"repeat": repeat}
-    for k in range(1 + repeat):
-        start, cpu = time.perf_counter(), time.process_time()
-        acc = build_accel(scene)
-        result = render(scene, config, accel=acc, camera=camera)
-        _timed(out, k, start, cpu)
-    out["render_s"] = result.stats["seconds"]
-    out["mrays_per_s"] = result.stats["mrays_per_s"]
-    out["rays"] = (result.stats["camera_rays"] + result.stats["shadow_rays"]
-                   + result.stats["bounce_rays"])
-    out["mean"] = float(result.mean.mean())
-    return out
+def our_side(scene, config: Config, camera: Camera) -> tuple[dict, Callable[[int], None]]:
+    """Our renderer's figures and one timed render of round k (the BVH built in it)."""
+    out: dict = {}
+
+    def once(k: int) -> None:
+        result = render(scene, config, accel=build_accel(scene), camera=camera)
+        rays = sum(result.stats[f"{kind}_rays"] for kind in ("camera", "shadow", "bounce"))
+        out.update(render_s=result.stats["seconds"], mrays_per_s=result.stats["mrays_per_s"],
+                   rays=rays, mean=float(result.mean.mean()))
+    return out, once
 
 
-def bench_mitsuba(scene, config: Config, repeat: int) -> dict:
+def mitsuba_side(scene, config: Config, camera: Camera) -> tuple[dict, Callable[[int], None]]:
+    """Mitsuba's `path` figures (its scene loaded first) and one timed render of round k,
+    seeded k."""
     mi = import_mitsuba()
-    camera = place(scene, config.width, config.height)
-    out = {"variant": mi.variant(), "repeat": repeat}
     start = time.perf_counter()
     mi_scene = load_scene(scene, camera, max_depth=config.max_depth, spp=config.spp)
-    out["load_s"] = time.perf_counter() - start
-    for seed in range(1 + repeat):
-        start, cpu = time.perf_counter(), time.process_time()
-        image = np.asarray(mitsuba_render(mi_scene, spp=config.spp, seed=seed))  # forces eval
-        _timed(out, seed, start, cpu)
-        mean = float(image[..., :3].mean())
-    out["mean"] = mean
-    return out
+    out = {"variant": mi.variant(), "load_s": time.perf_counter() - start}
+
+    def once(k: int) -> None:
+        image = np.asarray(mitsuba_render(mi_scene, spp=config.spp, seed=k))  # forces eval
+        out["mean"] = float(image[..., :3].mean())
+    return out, once
+
+
+def bench_sides(scene, config: Config, repeat: int, mitsuba: bool = True
+                ) -> tuple[dict, dict | None]:
+    """Ours and (unless not `mitsuba`) Mitsuba's timed in 1 + `repeat` rounds, one render
+    of each per round, so a change in the machine's speed (a shared VM's neighbours) lands
+    on both sides of the ratio alike: round 0 is each side's first render, the best of the
+    others its warm one."""
+    camera = place(scene, config.width, config.height)
+    sides = [our_side(scene, config, camera)]
+    if mitsuba:
+        sides.append(mitsuba_side(scene, config, camera))
+    for out, _ in sides:
+        out["repeat"] = repeat
+    for k in range(1 + repeat):
+        for out, once in sides:
+            start, cpu = time.perf_counter(), time.process_time()
+            once(k)
+            _timed(out, k, start, cpu)
+    return sides[0][0], sides[1][0] if mitsuba else None
 
 
 def series_seconds(scene: Scene, camera: Camera, config: Config, spps: Sequence[int],
@@ -199,8 +214,7 @@ def main(argv: list[str]) -> int:
     config = Config.parse(args.flags)
     scene = collada.load(scene_path)
     cold = None if args.no_cold else bench_cold(scene_path)
-    ours = bench_ours(scene, config, args.repeat)
-    mits = None if args.no_mitsuba else bench_mitsuba(scene, config, args.repeat)
+    ours, mits = bench_sides(scene, config, args.repeat, mitsuba=not args.no_mitsuba)
     print(report(config, scene_path, ours, mits, cold))
     if args.json:
         write_text(args.json, jsonio.dumps({"scene": str(scene_path), "config": str(config),
