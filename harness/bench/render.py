@@ -83,7 +83,7 @@ def bench_cold(scene_path: Path, flags: str = COLD_FLAGS) -> dict:
     if done.returncode != 0:
         tail = (done.stderr.strip().splitlines() or ["no message"])[-1]
         raise UserError(f"the cold render failed (exit {done.returncode}): {tail}",
-                        where="bench render --cold")
+                        where="bench render")
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     return {"flags": flags, "cold_install_s": wall, "cold_install_cpu_s": cpu}
 
