@@ -70,6 +70,7 @@ POWER = 0.9
 ALPHA = 0.01  # the grader's family-wise α in the bench
 SEED_BASE = 0x7E57_0000  # submissions: far from the replicates', the candidates' and users'
 OUTCOMES = ("right", "wrong", "indistinguishable", "unnamed", "missed")
+print_now = functools.partial(print, flush=True)  # the log reaches a file as it is written
 
 
 @dataclass(frozen=True)
@@ -224,7 +225,7 @@ def _scene_rows(path: Path, size: Size, truth: str, names: list[str] | None,
 
 
 def run(size: Size, *, trials: int, cache_dir: Path, truth: str, names: list[str] | None,
-        seed_base: int = SEED_BASE, log=print,
+        seed_base: int = SEED_BASE, log: Callable[[str], None] = print_now,
         keep: Callable[[dict], None] | None = None, resume: dict | None = None,
         executor: Executor | None = None) -> dict:
     """Render, grade and count; returns the bench's JSON record: per mistake the totals
