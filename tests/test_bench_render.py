@@ -28,6 +28,9 @@ def test_cold_start_runs_the_cli_on_an_empty_numba_cache(monkeypatch, tmp_path):
     ours = {"cold_s": 2.0, "warm_s": 1.0, "repeat": 3, "rays": 1e6, "mrays_per_s": 1.0}
     text = bench.report(Config.parse("-s 1"), tmp_path / "scene.dae", ours, None, cold)
     assert "fresh install (empty numba cache" in text and "goal < 60 s" in text
+    assert "staff binary" not in text  # its 42 s is of the default scene and flags only
+    default = bench.report(Config.parse(bench.DEFAULT_FLAGS), bench.default_scene(), ours, None)
+    assert "CS184 staff binary: 42 s" in default
 
 
 def test_a_failed_cold_render_is_a_user_error(monkeypatch, tmp_path):

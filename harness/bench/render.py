@@ -11,8 +11,8 @@ CLI in a child process with an empty numba cache (`COLD_FLAGS`, a tiny image, so
 figure is numba compiling every kernel the scene needs, not rendering), timed in wall and
 the child's CPU seconds.  The ratios compare like with like, in wall time and in CPU
 seconds (the latter barely moves when other processes share the cores).  The CS184 staff
-binary's figure for the same settings (42 s on 2 threads, measured on this kind of
-machine) is printed for reference.
+binary's figure for the default scene and flags (42 s on 2 threads, measured on the
+project VM's earlier Zen 3 CPU) is printed beside them.
 """
 
 from __future__ import annotations
@@ -46,7 +46,7 @@ from renderer.render import render
 from renderer.scene import Scene
 from scenes.make_scenes import course_scenes_dir
 
-STAFF_SECONDS = 42.0  # the CS184 staff binary, same scene and flags, 2 threads, measured
+STAFF_SECONDS = 42.0  # the CS184 staff binary, default scene and flags, 2 threads, on Zen 3
 DEFAULT_FLAGS = "-s 64 -l 4 -m 5 -r 480 360"
 COLD_FLAGS = "-t 2 -s 1 -r 64 48"
 COLD_GOAL_S = 60.0
@@ -190,8 +190,9 @@ def report(config: Config, scene_path: Path, ours: dict, mits: dict | None,
                      f"{ours['warm_cpu_s'] / mits['warm_cpu_s']:.2f}× "
                      f"({ours['warm_cpu_s']:.1f} vs {mits['warm_cpu_s']:.1f} CPU s)")
         lines.append(f"  mean radiance: ours {ours['mean']:.4f}, mitsuba {mits['mean']:.4f}")
-    lines.append(f"  CS184 staff binary: {STAFF_SECONDS:.0f} s → ours warm is "
-                 f"{STAFF_SECONDS / ours['warm_s']:.1f}× faster")
+    if scene_path.name == default_scene().name and str(config) == str(Config.parse(DEFAULT_FLAGS)):
+        lines.append(f"  CS184 staff binary: {STAFF_SECONDS:.0f} s (measured on the VM's Zen 3 "
+                     f"CPU) → ours warm is {STAFF_SECONDS / ours['warm_s']:.1f}× faster")
     return "\n".join(lines)
 
 
