@@ -4,7 +4,7 @@ import sys
 
 import pytest
 
-from harness.bench.bvh import bench_big_build, best_times, format_report, image_passes
+from harness.bench.bvh import bench_big_build, format_report, image_passes
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="VmHWM is Linux's")
@@ -20,13 +20,3 @@ def test_primary_image_is_traced_as_often_as_there_are_random_rays():
     assert image_passes(172_800, 2_000_000) == 12  # 2,073,600 primary rays
     assert image_passes(172_800, 1000) == 1
     assert image_passes(100, 100) == 1 and image_passes(100, 101) == 2
-
-
-def test_timed_sides_take_turns():
-    """A ratio's two sides alternate round by round, after one warm-up call each, so a
-    change in the machine's speed lands on both."""
-    calls = []
-    best = best_times({"ours": lambda: calls.append("ours"),
-                       "theirs": lambda: calls.append("theirs")}, 2)
-    assert calls == ["ours", "theirs"] * 3
-    assert set(best) == {"ours", "theirs"} and all(w >= 0 and c >= 0 for w, c in best.values())

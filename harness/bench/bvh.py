@@ -30,13 +30,13 @@ import dataclasses
 import math
 import statistics
 import time
-from collections.abc import Callable
 from pathlib import Path
 
 import numba
 import numpy as np
 
 from harness import jsonio
+from harness.bench.timing import best_times
 from harness.mitsuba import import_mitsuba, mitsuba_variant
 from harness.mitsuba.export import load_scene
 from renderer import collada, limits
@@ -112,25 +112,6 @@ def image_passes(one_image: int, n_rays: int) -> int:
     """How many times the primary-ray image is traced in one timed batch: enough passes
     for about n_rays rays, at least one."""
     return max(1, -(-n_rays // max(one_image, 1)))
-
-
-def best_times(fns: dict[str, Callable[[], object]], repeat: int
-               ) -> dict[str, tuple[float, float]]:
-    """Best wall time and best process CPU time (all threads) of each function over
-    `repeat` rounds, after one warm-up call of each.  A round calls every function once, in
-    turn, so functions compared by a ratio are timed under the same conditions.  On a
-    machine shared with other work the wall time grows; rays per CPU-second times the
-    thread count estimates the unshared figure."""
-    for fn in fns.values():
-        fn()
-    best = {k: (math.inf, math.inf) for k in fns}
-    for _ in range(repeat):
-        for k, fn in fns.items():
-            t0, c0 = time.perf_counter(), time.process_time()
-            fn()
-            wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-            best[k] = (min(best[k][0], wall), min(best[k][1], cpu))
-    return best
 
 
 def _rates(out: dict, key: str, n: int, seconds: tuple[float, float]) -> None:

@@ -17,7 +17,6 @@ project VM's earlier Zen 3 CPU) is printed beside them.
 
 from __future__ import annotations
 
-import math
 import os
 import resource
 import statistics
@@ -31,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from harness import jsonio
+from harness.bench.timing import least, take_turns
 from harness.mitsuba import import_mitsuba
 from harness.mitsuba import render as mitsuba_render
 from harness.mitsuba.export import load_scene
@@ -54,17 +54,6 @@ COLD_GOAL_S = 60.0
 
 def default_scene() -> Path:
     return course_scenes_dir() / "sky" / "CBspheres_lambertian.dae"
-
-
-def _timed(out: dict, k: int, start: float, cpu: float) -> None:
-    """Record run k (0 = cold) begun at (start, cpu): cold_s, cold_cpu_s for the first,
-    the least warm_s and warm_cpu_s over the others."""
-    wall, cpu = time.perf_counter() - start, time.process_time() - cpu
-    if k == 0:
-        out["cold_s"], out["cold_cpu_s"] = wall, cpu
-    else:
-        out["warm_s"] = min(out.get("warm_s", math.inf), wall)
-        out["warm_cpu_s"] = min(out.get("warm_cpu_s", math.inf), cpu)
 
 
 def bench_cold(scene_path: Path, flags: str = COLD_FLAGS) -> dict:
@@ -116,55 +105,49 @@ def mitsuba_side(scene, config: Config, camera: Camera) -> tuple[dict, Callable[
 
 def bench_sides(scene, config: Config, repeat: int, mitsuba: bool = True
                 ) -> tuple[dict, dict | None]:
-    """Ours and (unless not `mitsuba`) Mitsuba's timed in 1 + `repeat` rounds, one render
-    of each per round, so a change in the machine's speed (a shared VM's neighbours) lands
-    on both sides of the ratio alike: round 0 is each side's first render, the best of the
-    others its warm one."""
+    """Ours and (unless not `mitsuba`) Mitsuba's timed in 1 + `repeat` rounds taken in
+    turn (harness.bench.timing): round 0 is each side's first render (cold_s,
+    cold_cpu_s), the least of the others its warm one (warm_s, warm_cpu_s)."""
     camera = place(scene, config.width, config.height)
-    sides = [our_side(scene, config, camera)]
+    sides = {"ours": our_side(scene, config, camera)}
     if mitsuba:
-        sides.append(mitsuba_side(scene, config, camera))
-    for out, _ in sides:
-        out["repeat"] = repeat
-    for k in range(1 + repeat):
-        for out, once in sides:
-            start, cpu = time.perf_counter(), time.process_time()
-            once(k)
-            _timed(out, k, start, cpu)
-    return sides[0][0], sides[1][0] if mitsuba else None
+        sides["mitsuba"] = mitsuba_side(scene, config, camera)
+    times = take_turns({k: once for k, (_, once) in sides.items()}, 1 + repeat)
+    for k, (out, _) in sides.items():
+        (cold, cold_cpu), (warm, warm_cpu) = times[k][0], least(times[k][1:])
+        out.update(repeat=repeat, cold_s=cold, cold_cpu_s=cold_cpu, warm_s=warm,
+                   warm_cpu_s=warm_cpu)
+    return sides["ours"][0], sides["mitsuba"][0] if mitsuba else None
 
 
 def series_seconds(scene: Scene, camera: Camera, config: Config, spps: Sequence[int],
                    repeat: int) -> dict:
     """Render seconds of `config` at each spp of `spps`, ours and Mitsuba's `path` on the
-    same scene and camera, measured alike: per spp a first render (numba loading its
-    kernels, Dr.Jit tracing and compiling one kernel per spp) and then `repeat` more,
-    whose median is the point's time.  The one-off costs are kept apart: our BVH build,
-    Mitsuba's scene load, and each first render's excess over the median."""
+    same scene and camera, measured alike and in turn (harness.bench.timing): per spp a
+    first render of each (numba loading its kernels, Dr.Jit tracing and compiling one
+    kernel per spp), then `repeat` rounds, whose median wall time is the point's time.
+    The one-off costs are kept apart: our BVH build, Mitsuba's scene load, and each first
+    render's excess over the median."""
     import_mitsuba()  # loaded before anything is timed
     t0 = time.perf_counter()
     accel = build_accel(scene)
-    ours: dict = {"bvh_build_s": time.perf_counter() - t0}
+    ours: dict = {"bvh_build_s": time.perf_counter() - t0, "seconds": [], "first_excess_s": []}
     t0 = time.perf_counter()
     mi_scene = load_scene(reference_scene(scene, config), camera, max_depth=config.max_depth,
                           semantics=config.semantics)
-    mits: dict = {"load_s": time.perf_counter() - t0}
-
-    def ours_once(n: int) -> float:
-        return render(scene, config.with_(spp=n), accel=accel, camera=camera).stats["seconds"]
-
-    def mitsuba_once(n: int) -> float:
-        start = time.perf_counter()
-        np.asarray(mitsuba_render(mi_scene, spp=n, seed=config.seed))  # forces evaluation
-        return time.perf_counter() - start
-
-    for side, once in ((ours, ours_once), (mits, mitsuba_once)):
-        firsts, medians = [], []
-        for n in spps:
-            firsts.append(once(n))
-            medians.append(statistics.median(once(n) for _ in range(repeat)))
-        side.update(seconds=medians, first_excess_s=[f - m for f, m in zip(firsts, medians,
-                                                                              strict=True)])
+    mits: dict = {"load_s": time.perf_counter() - t0, "seconds": [], "first_excess_s": []}
+    for n in spps:
+        cfg = config.with_(spp=n)
+        times = take_turns({
+            "ours": lambda _k, cfg=cfg: render(scene, cfg, accel=accel, camera=camera),
+            "mitsuba": lambda _k, n=n: np.asarray(  # np.asarray forces the evaluation
+                mitsuba_render(mi_scene, spp=n, seed=config.seed)),
+        }, 1 + repeat)
+        for side, key in ((ours, "ours"), (mits, "mitsuba")):
+            first, *rest = (wall for wall, _ in times[key])
+            median = statistics.median(rest)
+            side["seconds"].append(median)
+            side["first_excess_s"].append(first - median)
     return {"spp": list(spps), "repeat": repeat, "ours": ours, "mitsuba": mits}
 
 
