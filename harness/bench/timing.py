@@ -11,7 +11,6 @@ when other processes share the cores.
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Callable, Hashable, Mapping
 from typing import TypeVar
@@ -36,8 +35,7 @@ def take_turns(fns: Mapping[K, Callable[[int], object]], rounds: int
 def least(times: list[tuple[float, float]]) -> tuple[float, float]:
     """The least wall and the least CPU seconds of a function's calls (each its own
     minimum: on a shared machine the two need not come from the same call)."""
-    return (min((w for w, _ in times), default=math.inf),
-            min((c for _, c in times), default=math.inf))
+    return min(w for w, _ in times), min(c for _, c in times)
 
 
 def best_times(fns: Mapping[K, Callable[[], object]], repeat: int
